@@ -48,6 +48,7 @@ def sample(buffer, key, batch_size=BATCH, n_step=1, gamma=0.5, prioritized=False
 
 ENV0_REWARD = [1, 2, 4, 8, 16, 32, 64]
 ENV1_REWARD = [3, 5, 7, 9, 11, 13, 15]
+NO_FLAGS = (jnp.zeros(2, bool), jnp.zeros(2, bool))   # terminated, truncated of two envs
 
 
 @functools.cache
@@ -116,7 +117,7 @@ def test_wrap_around_with_several_envs():
     buffer = replay_init(8, 2, (2,))      # 4 rows x 2 envs
     for i in range(5):
         obs = jnp.array([[i, 0], [i, 1]], jnp.float32)
-        buffer = add(buffer, obs, jnp.array([i, -i]), jnp.zeros(2), obs + 1, jnp.zeros(2, bool), jnp.zeros(2, bool))
+        buffer = add(buffer, obs, jnp.array([i, -i]), jnp.zeros(2), obs + 1, *NO_FLAGS)
     # step 4 went to row 0 for both envs; rows 1..3 keep steps 1..3
     np.testing.assert_array_equal(buffer.obs[:, :, 0], [[4, 4], [1, 1], [2, 2], [3, 3]])
     np.testing.assert_array_equal(buffer.obs[:, :, 1], [[0, 1]] * 4)
@@ -190,6 +191,49 @@ def test_windows_never_cross_the_write_position():
     }
 
 
+def reference_windows(rewards, terminated, truncated, next_obs, steps, n, gamma):
+    """{(row, env): (reward, discount, next_obs)} by walking each env's stream step by step.
+
+    `rewards` etc. are [steps, E] in the order written; step i sits in row i % T. Only the last
+    T steps are still stored, and of those the n - 1 newest cannot start a window.
+    """
+    rows_total = 6
+    out = {}
+    for start in range(max(0, steps - rows_total), steps - n + 1):
+        for env in range(rewards.shape[1]):
+            total, k = 0.0, 0
+            while True:
+                total += gamma**k * rewards[start + k, env]
+                k += 1
+                if terminated[start + k - 1, env] or truncated[start + k - 1, env] or k == n:
+                    break
+            last = start + k - 1
+            discount = 0.0 if terminated[last, env] else gamma**k
+            out[(start % rows_total, env)] = (total, discount, next_obs[last, env])
+    return out
+
+
+@pytest.mark.parametrize("prioritized", [False, True])
+@pytest.mark.parametrize("steps", [5, 6, 10, 13])
+def test_n_step_windows_match_a_step_by_step_reference(steps, prioritized):
+    # 6 rows x 3 envs, random rewards and ~30% end flags, wrapped 0, 0, 1 and 2 times past full
+    rng = np.random.default_rng(steps)
+    rewards = rng.integers(-4, 5, (steps, 3)).astype(np.float32)
+    terminated = rng.random((steps, 3)) < 0.15
+    truncated = (rng.random((steps, 3)) < 0.15) & ~terminated
+    next_obs = rng.integers(0, 1000, (steps, 3)).astype(np.float32)
+    buffer = replay_init(18, 3, ())
+    for i in range(steps):
+        buffer = add(buffer, jnp.full(3, i, jnp.float32), jnp.zeros(3), rewards[i], next_obs[i],
+                     terminated[i], truncated[i])
+    batch, index, _ = sample(buffer, jax.random.key(steps), n_step=3, gamma=0.5, prioritized=prioritized)
+    got = {key: (r, d, o) for key, (_, r, d, o, _, _) in sampled_entries(batch, index).items()}
+    want = reference_windows(rewards, terminated, truncated, next_obs, steps, 3, 0.5)
+    assert set(got) == set(want)
+    for key in want:
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-6, err_msg=str(key))
+
+
 @pytest.mark.parametrize("prioritized", [False, True])
 def test_a_buffer_too_short_for_the_window_gives_zero_weights(prioritized):
     _, _, weights = sample(ring_buffer(steps=2), jax.random.key(0), batch_size=BATCH, n_step=3,
@@ -206,7 +250,7 @@ def chi_square(counts, probs):
     return float(((counts - expected) ** 2 / expected).sum())
 
 
-# 0.999 quantiles of chi-square with 9 and 2 degrees of freedom (scipy.stats.chi2.ppf(0.999, k))
+# 0.999 quantiles of chi-square with 9, 2 and 5 degrees of freedom (scipy.stats.chi2.ppf(0.999, k))
 CHI2_999 = {9: 27.877, 2: 13.816, 5: 20.515}
 
 
@@ -285,7 +329,7 @@ def test_prioritized_weights_of_a_small_batch():
 def test_new_rows_get_max_priority():
     buffer = replay_init(4, 2, ())
     buffer = buffer.replace(max_priority=jnp.float32(3.0))
-    buffer = add(buffer, jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2, bool), jnp.zeros(2, bool))
+    buffer = add(buffer, jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), *NO_FLAGS)
     np.testing.assert_array_equal(buffer.priority, [[3.0, 3.0], [0.0, 0.0]])
 
 
@@ -302,7 +346,7 @@ def test_update_priorities_writes_the_right_entries_and_raises_max():
     updated = replay_update_priorities(updated, index, jnp.array([0.0, 0.0]), alpha=0.5, eps=1e-6)
     np.testing.assert_allclose(updated.priority[0, 1], 1e-3, rtol=1e-3)   # (1e-6)^0.5
     assert float(updated.max_priority) == 2.0
-    updated = add(updated, jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2, bool), jnp.zeros(2, bool))
+    updated = add(updated, jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), *NO_FLAGS)
     np.testing.assert_array_equal(updated.priority[0], [2.0, 2.0])
 
 
@@ -324,7 +368,8 @@ def lane_buffer(scale):
 
     buffer, _ = jax.lax.scan(write, replay_init(16, 2, ()), jnp.arange(7.0))
     rows, envs = jnp.repeat(jnp.arange(7), 2), jnp.tile(jnp.arange(2), 7)
-    return replay_update_priorities(buffer, (rows, envs), buffer.reward[rows, envs] - 5.5)   # no td near 0: every entry is drawn
+    # td = reward - 5.5 is never near 0, so every entry keeps a priority that gets drawn
+    return replay_update_priorities(buffer, (rows, envs), buffer.reward[rows, envs] - 5.5)
 
 
 @pytest.mark.parametrize("prioritized", [False, True])

@@ -21,10 +21,9 @@ batch instead of a sum tree's O(B log(T E)), but it is one fused, branch-free pa
 over lanes and rebuilds from the priorities each time, so there is no tree to keep in step with
 the writes (a sum tree needs a sequential, scatter-heavy update per written or re-prioritised
 entry). At 1e5 entries a prioritized batch of 32 took ~1 ms on a busy 2-core CPU (uniform:
-~0.2 ms), no more than a small network's update. Precision: the
-float32 cumulative sum resolves about `total * 2^-24` near its end, so with 1e5 entries an entry's
-effective probability is off by about 0.2% of itself (up to 2% at worst) - far below the noise of
-TD-error priorities.
+~0.2 ms). Precision: the float32 cumulative sum resolves about `total * 2^-24` near its end, so
+with 1e5 entries an entry's effective probability is off by about 0.2% of itself (2% at worst),
+far below the noise of TD-error priorities.
 
 Everything is jit-able and vmappable over a leading lane axis (vmap the whole buffer); `n_step`,
 `batch_size` and `prioritized` are static Python values, the rest may be traced.
