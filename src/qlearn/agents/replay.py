@@ -182,9 +182,9 @@ def _sample_uniform(buffer: ReplayBuffer, key, batch_size: int, n_step: int):
 def _sample_prioritized(buffer: ReplayBuffer, key, batch_size: int, n_step: int, beta):
     """Inverse-CDF draws with P(i) = p_i / sum p over valid entries, and normalised IS weights.
 
-    The weights are w_i = (N P(i))^-beta / max_j w_j with the max over the sampled batch (as in
-    Schaul et al.'s Algorithm 1 and Dopamine), N the number of valid (row, env) entries; the
-    largest weight in a batch is exactly 1.
+    The weights are w_i = (N P(i))^-beta / max_j w_j with the max over the sampled batch (as
+    Dopamine does; OpenAI Baselines divides by the weight of the buffer's smallest priority
+    instead), N the number of valid (row, env) entries; the largest weight in a batch is 1.
     """
     num_envs = buffer.num_envs
     valid = valid_rows(buffer, n_step)[:, None]
