@@ -7,16 +7,19 @@ on stderr and exit status 2, never a traceback.
 from __future__ import annotations
 
 import ast
+import dataclasses
 import inspect
 import signal
 import time
 from pathlib import Path
 from typing import Any, Optional
 
+import numpy as np
 import typer
 from rich.table import Table
 
 from qlearn.cli_common import JSON_HELP, console, emit_json, errors, friendly
+from qlearn.cli_deep import PANEL
 from qlearn.errors import QlearnError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="rich",
@@ -125,20 +128,29 @@ def results_table(summary: dict[str, Any], title: str) -> Table:
     return table
 
 
-def _progress_printer(total_episodes: int, enabled: bool):
-    """A rich progress bar fed by the training loop's on_chunk callback."""
+def _progress_printer(config, enabled: bool):
+    """A rich progress bar fed by the training loop's on_chunk callback: episodes, or env steps
+    under a step budget (with the latest greedy evaluation of deep agents)."""
     if not enabled:
         return None, None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    progress = Progress(TextColumn("[bold]training"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} episodes"),
+    by_steps = config.steps is not None
+    unit = "steps" if by_steps else "episodes"
+    progress = Progress(TextColumn("[bold]training"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} " + unit),
                         TextColumn("{task.fields[note]}"), TimeElapsedColumn(), console=errors, transient=True)
-    task = progress.add_task("train", total=total_episodes, note="")
+    task = progress.add_task("train", total=config.steps if by_steps else config.episodes, note="")
 
     def update(result):
         last = result.chunk_log[-1]
-        note = f"eps {last['epsilon']:.3f} |dQ| {last['max_abs_dq']:.3g}" if "epsilon" in last else ""
-        progress.update(task, completed=int(last["episodes_done_min"]), note=note)
+        note = f"eps {last['epsilon']:.3f}" if "epsilon" in last else ""
+        if "max_abs_dq" in last:
+            note += f" |dQ| {last['max_abs_dq']:.3g}"
+        if result.eval_log:
+            returns = result.eval_log[-1]["mean_return"]
+            note += f" greedy return {min(returns):.1f}..{max(returns):.1f}"
+        done = int(np.min(np.asarray(result.lanes.agent.step))) if by_steps else int(last["episodes_done_min"])
+        progress.update(task, completed=done, note=note)
     return progress, update
 
 
@@ -169,7 +181,7 @@ def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: in
         run_dir = Path(resume)
     else:
         run_dir = runs.prepare_run_dir(out or runs.default_run_dir(config, prefix=prefix), overwrite)
-    progress, update = _progress_printer(config.episodes, not as_json)
+    progress, update = _progress_printer(config, not as_json)
     checkpointer = runs.Checkpointer(run_dir, progress=update)
     holder = {}
     from qlearn.trackers import make_tracker
@@ -285,16 +297,20 @@ def _hyper_list(text: Optional[str], name: str, kind=float):
 @app.command("train")
 @friendly
 def train_command(
-    env: str = typer.Argument(..., help="Environment id, e.g. Taxi-v4, FrozenLake-v1, CliffWalking-v1."),
-    algo: str = typer.Option("q-learning", help="q-learning, sarsa, expected-sarsa, double-q or random."),
-    episodes: int = typer.Option(10_000, help="Episodes each seed trains for."),
+    env: str = typer.Argument(..., help="Environment id, e.g. Taxi-v4, FrozenLake-v1, CliffWalking-v1, CartPole-v1."),
+    algo: str = typer.Option("q-learning", help="q-learning, sarsa, expected-sarsa, double-q, random, "
+                                                "q-network or dqn."),
+    episodes: Optional[int] = typer.Option(None, help="Episodes each seed trains for [default: 10000; deep "
+                                                      "agents: until --steps]."),
     seeds: int = typer.Option(4, help="Independent seeds, trained side by side."),
     seed: int = typer.Option(0, help="Root random seed."),
     alpha: str = typer.Option("0.1", help="Learning rate in [0, 1]; a comma list trains a grid."),
-    gamma: str = typer.Option("0.9", help="Discount in [0, 1]; a comma list trains a grid."),
-    epsilon: str = typer.Option("0.1", help="Exploration rate in [0, 1] (the start value with --epsilon-decay)."),
+    gamma: Optional[str] = typer.Option(None, help="Discount in [0, 1]; a comma list trains a grid [default: 0.9; "
+                                                   "dqn 0.99]."),
+    epsilon: Optional[str] = typer.Option(None, help="Exploration rate in [0, 1] (the start value with "
+                                                     "--epsilon-decay) [default: 0.1; dqn 1.0 falling linearly]."),
     epsilon_decay: Optional[str] = typer.Option(None, help="Multiply epsilon by this once per episode (e.g. 0.999)."),
-    epsilon_min: float = typer.Option(0.0, help="Floor for a decaying epsilon."),
+    epsilon_min: Optional[float] = typer.Option(None, help="Floor for a decaying epsilon [default: 0; dqn 0.05]."),
     exploration: str = typer.Option("epsilon-greedy", help="epsilon-greedy, boltzmann or greedy."),
     temperature: float = typer.Option(1.0, help="Boltzmann temperature."),
     initial_q: float = typer.Option(0.0, help="Initial Q-value (0 as in the book; higher is optimistic)."),
@@ -308,9 +324,42 @@ def train_command(
     resume: Optional[Path] = typer.Option(None, help="Carry on an interrupted run folder from its last checkpoint."),
     track: Optional[str] = typer.Option(None, help="Log chunks and the summary to 'tensorboard' or 'mlflow' "
                                                    "(pip install 'qlearn[track]')."),
+    discretize: Optional[str] = typer.Option(None, help="Bin each Box observation dimension (e.g. 6,6,12,12) so "
+                                                        "a Q-table fits.", rich_help_panel="Environment wrappers"),
+    discrete_actions: Optional[int] = typer.Option(None, help="Evenly spaced levels of a continuous action "
+                                                              "(e.g. 5 for Pendulum).", rich_help_panel="Environment wrappers"),
+    preset: Optional[str] = typer.Option(None, help="book-ch6, book-ch6-replay, cartpole, mountaincar, acrobot "
+                                                    "[default for dqn: the env's tuned preset].", rich_help_panel=PANEL),
+    steps: Optional[int] = typer.Option(None, help="Env steps each seed trains for.", rich_help_panel=PANEL),
+    hidden: Optional[str] = typer.Option(None, help="Hidden layer sizes, e.g. 64,64.", rich_help_panel=PANEL),
+    learning_rate: Optional[float] = typer.Option(None, help="Optimiser step size (> 0).", rich_help_panel=PANEL),
+    double: Optional[bool] = typer.Option(None, "--double/--no-double", help="Double DQN targets.", rich_help_panel=PANEL),
+    dueling: Optional[bool] = typer.Option(None, "--dueling/--no-dueling", help="Dueling head.", rich_help_panel=PANEL),
+    per: Optional[bool] = typer.Option(None, "--per/--no-per", help="Prioritized replay.", rich_help_panel=PANEL),
+    replay: Optional[bool] = typer.Option(None, "--replay/--no-replay", help="Experience replay (off: learn from "
+                                                                           "each transition once).", rich_help_panel=PANEL),
+    n_step: Optional[int] = typer.Option(None, help="n-step returns.", rich_help_panel=PANEL),
+    target_update: Optional[int] = typer.Option(None, help="Env steps between target network updates (0: none).",
+                                                rich_help_panel=PANEL),
+    tau: Optional[float] = typer.Option(None, help="Target update weight (1: copy; < 1: Polyak).", rich_help_panel=PANEL),
+    batch_size: Optional[int] = typer.Option(None, help="Transitions per gradient step.", rich_help_panel=PANEL),
+    buffer_size: Optional[int] = typer.Option(None, help="Replay buffer capacity.", rich_help_panel=PANEL),
+    learning_starts: Optional[int] = typer.Option(None, help="Env steps before learning.", rich_help_panel=PANEL),
+    train_frequency: Optional[int] = typer.Option(None, help="Env steps between rounds of gradient steps.",
+                                                  rich_help_panel=PANEL),
+    gradient_steps: Optional[int] = typer.Option(None, help="Gradient steps per round.", rich_help_panel=PANEL),
+    num_envs: Optional[int] = typer.Option(None, help="Parallel envs per seed.", rich_help_panel=PANEL),
+    loss: Optional[str] = typer.Option(None, help="huber or mse.", rich_help_panel=PANEL),
+    max_grad_norm: Optional[float] = typer.Option(None, help="Clip gradients to this global norm.", rich_help_panel=PANEL),
+    exploration_fraction: Optional[float] = typer.Option(None, help="Share of --steps over which epsilon falls.",
+                                                         rich_help_panel=PANEL),
+    eval_every: Optional[int] = typer.Option(None, help="Env steps between greedy evaluations during training "
+                                                        "(best checkpoint, stop when solved).", rich_help_panel=PANEL),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Train an agent on many seeds at once, then evaluate it beside the random policy and the optimum."""
+    from qlearn.agents import DEEP_ALGOS
+    from qlearn.cli_deep import TABULAR_DEFAULTS, deep_config, parse_bins, parse_hidden
     from qlearn.training import TrainConfig
 
     if resume is not None:
@@ -322,12 +371,36 @@ def train_command(
         if ALIASES.get(env, env) != ALIASES.get(config.env, config.env):
             raise QlearnError(f"--resume {resume} is a run of {config.env}, not {env}.")
     else:
+        wrappers = []
+        if discretize is not None:
+            wrappers.append({"kind": "discretize", "bins": parse_bins(discretize)})
+        if discrete_actions is not None:
+            wrappers.append({"kind": "discrete_actions", "n": discrete_actions})
         config = TrainConfig(
-            env=env, env_kwargs=parse_env_args(env, env_arg), algo=algo, episodes=episodes, seeds=seeds,
-            seed=seed, alpha=_hyper_list(alpha, "alpha"), gamma=_hyper_list(gamma, "gamma"),
-            epsilon=_hyper_list(epsilon, "epsilon"), epsilon_decay=_hyper_list(epsilon_decay, "epsilon-decay"),
-            epsilon_min=epsilon_min, exploration=exploration, temperature=temperature, initial_q=initial_q,
+            env=env, env_kwargs=parse_env_args(env, env_arg), wrappers=wrappers, algo=algo, seeds=seeds,
+            seed=seed, alpha=_hyper_list(alpha, "alpha"), epsilon_decay=_hyper_list(epsilon_decay, "epsilon-decay"),
+            exploration=exploration, temperature=temperature, initial_q=initial_q,
             tie_break=tie_break, eval_episodes=eval_episodes, target_return=target_return)
+        train_options = {"episodes": episodes, "gamma": _hyper_list(gamma, "gamma"), "steps": steps,
+                         "epsilon": _hyper_list(epsilon, "epsilon"), "epsilon_min": epsilon_min,
+                         "eval_every": eval_every}
+        dqn_options = {"hidden": parse_hidden(hidden), "learning_rate": learning_rate, "double": double,
+                       "dueling": dueling, "prioritized": per, "replay": replay, "n_step": n_step,
+                       "target_update": target_update, "tau": tau, "batch_size": batch_size,
+                       "buffer_size": buffer_size, "learning_starts": learning_starts,
+                       "train_frequency": train_frequency, "gradient_steps": gradient_steps, "num_envs": num_envs,
+                       "loss": loss, "max_grad_norm": max_grad_norm, "exploration_fraction": exploration_fraction}
+        if algo in DEEP_ALGOS:
+            config = deep_config(config, algo, dqn_options, train_options, preset)
+        else:
+            deep_flags = [{"prioritized": "per"}.get(name, name) for name, value in
+                          {**dqn_options, "preset": preset, "steps": steps, "eval_every": eval_every}.items()
+                          if value is not None]
+            if deep_flags:
+                flags = ", ".join("--" + name.replace("_", "-") for name in deep_flags)
+                raise QlearnError(f"{flags} apply to deep agents; add --algo dqn (or q-network), or drop them.")
+            given = {k: v for k, v in train_options.items() if v is not None}
+            config = dataclasses.replace(config, **{**TABULAR_DEFAULTS, **given})
     summary = run_training(config, out, overwrite, eval_episodes if resume is None else config.eval_episodes,
                            as_json, resume=resume, track=track)
     if as_json:

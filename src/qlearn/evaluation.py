@@ -165,6 +165,9 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
     report["reward_threshold"] = threshold
     measured = report.get("mean_return") if exact is None else report["exact_mean_return"]
     report["threshold_met"] = None if threshold is None or measured is None else bool(measured >= threshold)
+    per_seed = report.get("per_seed_mean_return") if exact is None else report["per_seed_exact_mean_return"]
+    report["per_seed_solved"] = (None if threshold is None or per_seed is None
+                                 else [bool(value >= threshold) for value in per_seed])
     if max_abs_dq is not None:
         report["max_abs_dq"] = float(np.max(max_abs_dq))
         report["per_seed_max_abs_dq"] = [float(x) for x in max_abs_dq]
@@ -178,9 +181,16 @@ def evaluate(result, episodes: int = 1000, seed: int = 0) -> dict[str, Any]:
     entry per lane); for exact tabular envs `exact_mean_return`, `per_seed_exact_mean_return`,
     `optimal` (value iteration's numbers) and `gap_to_optimum` (horizon optimum minus the exact
     mean); `random` (the random policy's return, exact where possible); `reward_threshold` and
-    `threshold_met` (judged on the exact return where there is one); `max_abs_dq` (the largest
-    Q-value change during the last training chunk, a convergence measure).
+    `threshold_met` (judged on the exact return where there is one) and `per_seed_solved` (each
+    lane's return against the threshold); `max_abs_dq` (the largest Q-value change during the
+    last training chunk, a convergence measure).
+
+    A deep agent is evaluated with each lane's best parameters of the evaluations during training
+    (`TrainResult.best_params`), on fresh episodes, so the choice of the best does not flatter it.
     """
     last = result.chunk_log[-1] if result.chunk_log else {}
-    return evaluate_states(result.env, result.agent, result.agent_states, episodes=episodes, seed=seed,
+    states = result.agent_states
+    if getattr(result, "best_params", None) is not None:
+        states = states.replace(params=result.best_params)
+    return evaluate_states(result.env, result.agent, states, episodes=episodes, seed=seed,
                            max_abs_dq=last.get("max_abs_dq_per_lane"))

@@ -4,6 +4,13 @@
     metrics.csv    one row per lane and finished episode (seed, episode, return, length, ...)
     summary.json   the evaluation, the optimum and the random baseline
     qtable.npy     [L, S, A] float32 Q-values each lane acts on (Double Q also qtable_a/b.npy)
+    params_best.msgpack, params_final.msgpack
+                   deep agents: the network parameters of every lane (leading axis L), at each
+                   lane's best evaluation during training and at the end, in Flax's serialization
+                   format (`flax.serialization.to_bytes`; read them with `from_bytes` and a
+                   template, or `msgpack_restore` for the raw nested dict of arrays)
+    network.json   deep agents: what rebuilds the network (kind, sizes, dueling, observation
+                   encoding); `"network": null` for a network of the user's own
     checkpoint.npz the whole training state after the last finished chunk (for --resume)
 
 Every file is written atomically (a temporary file in the same folder, then a rename), so a run
@@ -34,6 +41,7 @@ from qlearn.training import TrainConfig, TrainResult, initial_agent_states, init
 
 RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
+DEEP_FILES = ("params_best.msgpack", "params_final.msgpack", "network.json")
 
 
 # -- atomic files --------------------------------------------------------------------------------
@@ -97,7 +105,7 @@ def prepare_run_dir(path: Path, overwrite: bool = False) -> Path:
             raise QlearnError(f"{path} already exists and is not empty; choose another --out, pass --overwrite, "
                               "or --resume it.")
         for name in ("run.json", "metrics.csv", "summary.json", "checkpoint.npz", "qtable.npy",
-                     "qtable_a.npy", "qtable_b.npy"):
+                     "qtable_a.npy", "qtable_b.npy", *DEEP_FILES):
             (path / name).unlink(missing_ok=True)
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -167,10 +175,33 @@ def save_result(result: TrainResult, path: Path, summary: dict[str, Any] | None,
         if states.q2 is not None:
             write_npy(path / "qtable_a.npy", np.asarray(states.q))
             write_npy(path / "qtable_b.npy", np.asarray(states.q2))
+    if hasattr(states, "params"):
+        save_network(result, path)
     if summary is not None:
         write_json(path / "summary.json", summary)
     save_checkpoint(result, path)
     write_json(path / "run.json", run_record(result, status))
+
+
+def save_network(result: TrainResult, path: Path) -> None:
+    """params_final/params_best.msgpack (Flax serialization, lanes stacked) and network.json."""
+    from flax import serialization
+
+    from qlearn.agents.networks import network_config
+
+    final = jax.tree.map(np.asarray, result.agent_states.params)
+    _atomic_write(path / "params_final.msgpack", lambda f: f.write(serialization.to_bytes(final)), mode="wb")
+    best = final if result.best_params is None else jax.tree.map(np.asarray, result.best_params)
+    _atomic_write(path / "params_best.msgpack", lambda f: f.write(serialization.to_bytes(best)), mode="wb")
+    agent = result.agent
+    write_json(path / "network.json", {
+        "network": network_config(agent.network), "n_lanes": result.n_lanes,
+        "obs_shape": list(agent.spec.obs_shape),
+        "encoding": "one-hot" if agent.spec.n_states is not None else "float32",
+        "n_states": agent.spec.n_states, "n_actions": agent.spec.n_actions,
+        "params_best_return": None if result.best_return is None else result.best_return.astype(float).tolist(),
+        "format": "flax.serialization.to_bytes of the parameter pytree, every leaf with a leading lane axis",
+    })
 
 
 def _lane_hyper_columns(result: TrainResult) -> dict[str, list]:
@@ -206,7 +237,8 @@ class LoadedRun:
     Attributes:
         path: the run folder; record: its run.json; summary: its summary.json (or None).
         config, env, agent: rebuilt from the record; agent_states: batched [L], the saved Q-tables.
-        qtable: [L, S, A] the Q-values each lane acts on.
+        qtable: [L, S, A] the Q-values each lane acts on (None for a network on Box observations).
+        params_file: deep agents: the parameter file the states hold ("params_best.msgpack").
     """
 
     path: Path
@@ -218,6 +250,7 @@ class LoadedRun:
     agents: list[Any]
     agent_states: Any
     qtable: np.ndarray | None
+    params_file: str | None = None
 
     @property
     def agent(self):
@@ -233,11 +266,23 @@ class LoadedRun:
 
     def act(self, obs, lane: int = 0, seed: int | None = None) -> int:
         """The greedy action of lane `lane` for a plain Gymnasium observation (ties at random)."""
+        if self.params_file is not None and self.qtable is None:
+            return self._network_action(obs, lane, seed)
         if self.qtable is None:  # the random agent has no table
             return int(np.random.default_rng(seed).integers(self.env.spec.n_actions))
         row = self.qtable[lane, int(obs)]
         best = np.flatnonzero(row == row.max())
         return int(best[0] if self.agent.tie_break == "first" else np.random.default_rng(seed).choice(best))
+
+    def _network_action(self, obs, lane: int, seed: int | None) -> int:
+        """The deep agent's greedy action, by its network (compiled once per loaded run)."""
+        if not hasattr(self, "_greedy"):
+            agent = self.agent
+            self._greedy = jax.jit(lambda states, lane, obs, u: agent.act(
+                jax.tree.map(lambda x: x[lane], states), obs, u, explore=False))
+        u = np.random.default_rng(seed).random()
+        obs = np.asarray(obs, np.int32 if self.env.spec.n_states is not None else np.float32)
+        return int(self._greedy(self.agent_states, lane, obs, u))
 
     def metrics(self):
         """metrics.csv as a pandas DataFrame."""
@@ -246,19 +291,36 @@ class LoadedRun:
         return pd.read_csv(self.path / "metrics.csv")
 
 
-def load(path) -> LoadedRun:
-    """Read the run folder `path` back (see the module docstring for its files)."""
+def load(path, network=None, params: str = "best") -> LoadedRun:
+    """Read the run folder `path` back (see the module docstring for its files).
+
+    Args:
+        network: a deep run's network when it was one of the user's own (network.json says
+            null); the built-in networks are rebuilt from network.json.
+        params: deep runs: "best" (each lane's best evaluation during training) or "final".
+    """
     path = Path(path)
     record = read_record(path)
+    if params not in ("best", "final"):
+        raise QlearnError(f"params must be 'best' or 'final', got {params!r}.")
     try:
         config = TrainConfig.from_dict(record["config"])
-        env, points, agents = prepare(config)
+        if config.is_deep and network is None:
+            network = _saved_network(path)
+        env, points, agents = prepare(config, network=network)
     except (TypeError, KeyError) as error:
         raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({error}).") from None
     summary_path = path / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
     template = initial_agent_states(config, env, agents)
     qtable, states = None, template
+    if hasattr(template, "params"):
+        states = template.replace(params=_read_params(path / f"params_{params}.msgpack", template.params))
+        table = None
+        if env.spec.n_states is not None:
+            table = np.asarray(jax.vmap(agents[0].q_table)(states))
+        return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
+                         agents=agents, agent_states=states, qtable=table, params_file=f"params_{params}.msgpack")
     if hasattr(template, "q"):
         if not (path / "qtable.npy").is_file():
             raise QlearnError(f"{path} has no qtable.npy; the run did not finish (resume it with --resume).")
@@ -273,6 +335,37 @@ def load(path) -> LoadedRun:
         states = template.replace(q=jnp.asarray(q), q2=None if q2 is None else jnp.asarray(q2))
     return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
                      agents=agents, agent_states=states, qtable=qtable)
+
+
+def _saved_network(path: Path):
+    """The built-in network network.json describes (None when the run has no network.json)."""
+    from qlearn.agents.networks import build_network
+
+    info_path = path / "network.json"
+    if not info_path.is_file():
+        raise QlearnError(f"{path} has no network.json; the run did not finish (resume it with --resume).")
+    info = json.loads(info_path.read_text())
+    described = info.get("network")
+    if described is None:
+        raise QlearnError(f"{path} trained a network of the user's own; pass it again: qlearn.load(path, network=...).")
+    return build_network(described["n_actions"], described.get("hidden", ()), described.get("dueling", False),
+                         linear=described["kind"] == "linear")
+
+
+def _read_params(path: Path, template):
+    """Parameters from a Flax-serialized file, in the structure (and shapes) of `template`."""
+    from flax import serialization
+
+    if not path.is_file():
+        raise QlearnError(f"{path.parent} has no {path.name}; the run did not finish (resume it with --resume).")
+    try:
+        restored = serialization.from_bytes(jax.tree.map(np.asarray, template), path.read_bytes())
+    except (ValueError, KeyError, TypeError) as error:
+        raise QlearnError(f"{path} is unreadable or does not match the run's network ({error}).") from None
+    mismatched = [a.shape != b.shape for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(template))]
+    if any(mismatched):
+        raise QlearnError(f"{path} holds parameters of other shapes than the run's network; was it copied from another run?")
+    return jax.tree.map(jnp.asarray, restored)
 
 
 def load_checkpoint(path: Path, config: TrainConfig, env, agents):

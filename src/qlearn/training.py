@@ -27,9 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from qlearn.agents import ALGOS, Transition, make_agent
+from qlearn import deep_step
+from qlearn.agents import ALGOS, DEEP_ALGOS, Transition, make_agent
+from qlearn.agents.dqn import DQNAgent, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
-from qlearn.schedules import Schedule, exponential
+from qlearn.schedules import Schedule, exponential, linear
 
 # Steps per block of pre-drawn uniforms. Small enough that a block's noise and episode rows for
 # 128 lanes stay in cache: 256 ran 256 Taxi seeds 1.2-1.5x faster than 1024 on a 2-core CPU.
@@ -49,8 +51,13 @@ class TrainConfig:
     Attributes:
         env: environment id (Gymnasium's ids and older aliases).
         env_kwargs: the env's own keyword arguments (`is_slippery`, `map_name`, ...).
-        algo: "q-learning", "sarsa", "expected-sarsa", "double-q" or "random".
-        episodes: episodes each seed trains for.
+        wrappers: wrappers applied to the env in order, each a dict such as
+            {"kind": "discretize", "bins": [6, 6, 12, 12]} or {"kind": "discrete_actions", "n": 5}
+            (see `qlearn.envs.wrappers`).
+        algo: "q-learning", "sarsa", "expected-sarsa", "double-q", "random", "q-network" or "dqn".
+        episodes: episodes each seed trains for (deep agents: at most; `steps` may end it first).
+        steps: env steps each seed trains for (all its parallel envs together); None: no step
+            budget. The usual budget of a deep agent.
         seeds: number of independent seeds per grid point.
         seed: the root seed; seed i of every grid point uses the i-th split of `key(seed)`.
         alpha: learning rate in [0, 1] (a number, a list, or a `Schedule`).
@@ -67,10 +74,18 @@ class TrainConfig:
         target_return: stop early once every lane's mean return over its last 100 episodes
             reaches this; None trains all episodes.
         chunk_steps: env steps per lane in one compiled call (progress and checkpoint period).
+        eval_every: env steps per lane between greedy evaluations during training (deep agents;
+            None: after every chunk). Each evaluation plays `solve_episodes` episodes per lane,
+            keeps each lane's best parameters, and stops training once every lane is solved.
+        solve_episodes: greedy episodes of each evaluation during training (Gymnasium's "solved"
+            is a mean return over 100 episodes).
+        dqn: the deep agent's parts and sizes (`qlearn.agents.dqn.DQNConfig`); None: defaults.
+        preset: the name of the preset this config started from (`qlearn.presets`), for the record.
     """
 
     env: str = "Taxi-v4"
     env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    wrappers: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     algo: str = "q-learning"
     episodes: int = 10_000
     seeds: int = 4
@@ -87,6 +102,21 @@ class TrainConfig:
     eval_episodes: int = 1000
     target_return: float | None = None
     chunk_steps: int = 64 * BLOCK_STEPS
+    steps: int | None = None
+    eval_every: int | None = None
+    solve_episodes: int = 100
+    dqn: DQNConfig | None = None
+    preset: str | None = None
+
+    @property
+    def is_deep(self) -> bool:
+        return self.algo in DEEP_ALGOS
+
+    def dqn_config(self) -> DQNConfig:
+        """The deep agent's config: `dqn`, or the algo's default (chapter 5's Q-network, a DQN)."""
+        if self.dqn is not None:
+            return self.dqn
+        return q_network_config() if self.algo == "q-network" else DQNConfig()
 
     def grid(self) -> list[dict[str, Any]]:
         """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
@@ -103,6 +133,8 @@ class TrainConfig:
         for name in GRID_PARAMS:
             if isinstance(getattr(self, name), Schedule):
                 out[name] = schedule_to_dict(getattr(self, name))
+        if self.dqn is not None:
+            out["dqn"] = self.dqn.to_dict()
         return out
 
     @classmethod
@@ -111,6 +143,8 @@ class TrainConfig:
         for name in GRID_PARAMS:
             if isinstance(data.get(name), dict):
                 data[name] = schedule_from_dict(data[name])
+        if isinstance(data.get("dqn"), dict):
+            data["dqn"] = DQNConfig.from_dict(data["dqn"])
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
@@ -141,7 +175,7 @@ def validate(config: TrainConfig) -> None:
     """Refuse impossible settings with one sentence each."""
     if config.algo not in ALGOS:
         raise QlearnError(f"Unknown algo {config.algo!r}; choose one of {', '.join(ALGOS)}.")
-    for name in ("episodes", "seeds", "eval_episodes", "chunk_steps"):
+    for name in ("episodes", "seeds", "eval_episodes", "chunk_steps", "solve_episodes"):
         value = getattr(config, name)
         least = 0 if name == "eval_episodes" else 1
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
@@ -163,15 +197,37 @@ def validate(config: TrainConfig) -> None:
         raise QlearnError("epsilon_decay lists numbers and None together; give only decay factors, e.g. 1.0 for none.")
     if config.tie_break not in ("random", "first"):
         raise QlearnError(f"tie_break must be 'random' or 'first', got {config.tie_break!r}.")
+    for name in ("steps", "eval_every"):
+        value = getattr(config, name)
+        if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):
+            raise QlearnError(f"{name} must be a whole number >= 1 (or None), got {value!r}.")
+    if config.is_deep and config.exploration != "epsilon-greedy":
+        raise QlearnError(f"{config.algo} explores epsilon-greedily; got exploration {config.exploration!r}.")
 
 
-def agent_for(config: TrainConfig, point: dict[str, Any]):
-    """The agent of one grid point."""
+def epsilon_schedule(config: TrainConfig, point: dict[str, Any]):
+    """The grid point's exploration rate: a schedule as given; a per-episode decay; a deep agent's
+    linear fall over `exploration_fraction` of its step budget; else a constant."""
+    epsilon = point["epsilon"]
+    if isinstance(epsilon, Schedule):
+        return epsilon
+    if point["epsilon_decay"] is not None:
+        return exponential(epsilon, point["epsilon_decay"], end=point["epsilon_min"], per="episode")
+    fraction = config.dqn_config().exploration_fraction if config.is_deep else 0.0
+    if config.steps is not None and fraction > 0:
+        return linear(epsilon, point["epsilon_min"], max(1.0, fraction * config.steps))
+    return epsilon
+
+
+def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None):
+    """The agent of one grid point (`spec`: the env's, needed by deep agents; `network`: a user's
+    own Flax module or `KerasQNetwork` instead of the built-in one)."""
     if config.algo == "random":
         return make_agent("random")
-    epsilon = point["epsilon"]
-    if point["epsilon_decay"] is not None and not isinstance(epsilon, Schedule):
-        epsilon = exponential(epsilon, point["epsilon_decay"], end=point["epsilon_min"], per="episode")
+    epsilon = epsilon_schedule(config, point)
+    if config.is_deep:
+        return DQNAgent(config=config.dqn_config(), spec=spec, gamma=point["gamma"], epsilon=epsilon,
+                        steps=config.steps, network=network, tie_break=config.tie_break, rule=config.algo)
     return make_agent(
         config.algo, alpha=point["alpha"], gamma=point["gamma"], epsilon=epsilon,
         temperature=point["temperature"], exploration=config.exploration,
@@ -210,15 +266,22 @@ class Lane:
 
 
 def init_lane(env, agent, params, key: jax.Array, episodes: int, agent_state=None) -> Lane:
-    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made here)."""
+    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made here).
+
+    `episodes` is the number of metric rows (the episode budget). A deep agent's lane holds its
+    `num_envs` envs side by side (see `qlearn.deep_step`).
+    """
     key, reset_key, agent_key, act_key = jax.random.split(key, 4)
     if agent_state is None:
         agent_state = agent.init(agent_key, env.spec)
-    obs, env_state = env.reset(reset_key, params)
-    action = agent.act(agent_state, obs, jax.random.uniform(act_key))
+    if getattr(agent, "is_deep", False):
+        env_state, obs, action, totals = deep_step.initial_deep_lane_parts(env, agent, params, reset_key)
+    else:
+        obs, env_state = env.reset(reset_key, params)
+        action = agent.act(agent_state, obs, jax.random.uniform(act_key))
+        totals = jnp.zeros(3, jnp.float32)
     return Lane(
-        agent=agent_state, env_state=env_state, obs=obs, action=action,
-        episode_totals=jnp.zeros(3, jnp.float32),
+        agent=agent_state, env_state=env_state, obs=obs, action=action, episode_totals=totals,
         metrics=jnp.zeros((episodes, len(METRIC_COLUMNS)), jnp.float32),
         key_data=jax.random.key_data(key),
     )
@@ -285,28 +348,48 @@ def record_block(metrics: jax.Array, episodes_before: jax.Array, rows: jax.Array
     return metrics.at[index].set(rows[:, :-1], mode="drop")
 
 
-def make_chunk(env, agent, episodes: int, chunk_steps: int) -> Callable:
-    """`chunk(lanes, params, blocks) -> (lanes, stats)`: advance every lane by `blocks` blocks of
-    BLOCK_STEPS steps (a traced count, so a shorter last chunk needs no new compile; by default
-    `chunk_steps` worth).
+def block_steps(agent) -> int:
+    """Env steps of one block: BLOCK_STEPS, or a deep agent's whole iterations closest to it."""
+    if getattr(agent, "is_deep", False):
+        return deep_step.iterations_per_block(agent, BLOCK_STEPS) * deep_step.steps_per_iteration(agent)
+    return BLOCK_STEPS
 
-    `lanes` is a batched `Lane` [L]; `stats` holds per-lane `epsilon`, `alpha` and `max_abs_dq`
-    (the largest change of any Q-value during the chunk, a convergence measure).
-    """
-    step = make_step(env, agent, episodes)
+
+def make_deep_block(env, agent, episodes: int, steps: int | None) -> Callable:
+    """`run_block(lane, params) -> lane` for a deep agent: whole iterations of `qlearn.deep_step`."""
+    iteration = deep_step.make_iteration(env, agent, episodes, steps)
+    n_iterations = deep_step.iterations_per_block(agent, BLOCK_STEPS)
+    shape = (n_iterations, agent.config.train_frequency, agent.num_envs)
     n_noise = env.noise_size + agent.noise_size
-    n_blocks = max(1, -(-chunk_steps // BLOCK_STEPS))
 
     def run_block(lane: Lane, params) -> Lane:
         key, block_key = jax.random.split(jax.random.wrap_key_data(lane.key_data))
-        # Drawn step-minor ([n_noise, BLOCK_STEPS]) and transposed: a short trailing axis makes
-        # the vmapped generator several times slower on CPU.
-        noise = jax.random.uniform(block_key, (n_noise, BLOCK_STEPS)).T
-        resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(noise)
+        flat = jax.random.uniform(block_key, (n_noise, int(np.prod(shape)))).T  # step-minor, as below
+        resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(flat)
+        noise = flat.reshape(*shape, n_noise)
+        resets = jax.tree.map(lambda x: x.reshape(*shape, *x.shape[1:]), resets)
         episodes_before = lane.episodes_done
         lane = lane.replace(key_data=jax.random.key_data(key))
-        lane, rows = jax.lax.scan(lambda ln, xs: step(ln, *xs, params), lane, (noise, resets))
-        return lane.replace(metrics=record_block(lane.metrics, episodes_before, rows))
+        lane, rows = jax.lax.scan(lambda ln, xs: iteration(ln, *xs, params), lane, (noise, resets))
+        return lane.replace(metrics=record_block(lane.metrics, episodes_before, rows.reshape(-1, rows.shape[-1])))
+
+    return run_block
+
+
+def make_chunk(env, agent, episodes: int, chunk_steps: int, steps: int | None = None) -> Callable:
+    """`chunk(lanes, params, blocks) -> (lanes, stats)`: advance every lane by `blocks` blocks of
+    `block_steps(agent)` steps (a traced count, so a shorter last chunk needs no new compile; by
+    default `chunk_steps` worth). `steps` is a deep agent's step budget.
+
+    `lanes` is a batched `Lane` [L]; `stats` holds per-lane `epsilon`, `alpha` and `max_abs_dq`
+    (the largest change of any Q-value during the chunk, a convergence measure), or a deep
+    agent's `epsilon` and `loss`.
+    """
+    n_blocks = max(1, -(-chunk_steps // block_steps(agent)))
+    if getattr(agent, "is_deep", False):
+        run_block = make_deep_block(env, agent, episodes, steps)
+    else:
+        run_block = make_tabular_block(env, agent, episodes)
 
     def run_lane(lane: Lane, params, blocks):
         start = lane.agent
@@ -326,10 +409,31 @@ def make_chunk(env, agent, episodes: int, chunk_steps: int) -> Callable:
     return run_lanes
 
 
+def make_tabular_block(env, agent, episodes: int) -> Callable:
+    """`run_block(lane, params) -> lane`: BLOCK_STEPS tabular steps on pre-drawn uniforms."""
+    step = make_step(env, agent, episodes)
+    n_noise = env.noise_size + agent.noise_size
+
+    def run_block(lane: Lane, params) -> Lane:
+        key, block_key = jax.random.split(jax.random.wrap_key_data(lane.key_data))
+        # Drawn step-minor ([n_noise, BLOCK_STEPS]) and transposed: a short trailing axis makes
+        # the vmapped generator several times slower on CPU.
+        noise = jax.random.uniform(block_key, (n_noise, BLOCK_STEPS)).T
+        resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(noise)
+        episodes_before = lane.episodes_done
+        lane = lane.replace(key_data=jax.random.key_data(key))
+        lane, rows = jax.lax.scan(lambda ln, xs: step(ln, *xs, params), lane, (noise, resets))
+        return lane.replace(metrics=record_block(lane.metrics, episodes_before, rows))
+
+    return run_block
+
+
 def lane_stats(before, after) -> dict[str, jax.Array]:
     """Per-chunk numbers of one lane: exploration and learning rates, and max |dQ|."""
     stats = {"step": after.step, "episode": after.episode}
-    if hasattr(after, "q"):
+    if hasattr(after, "params"):  # a deep agent
+        stats.update(epsilon=after.epsilon(after.step, after.episode), loss=after.loss)
+    elif hasattr(after, "q"):
         change = jnp.abs(after.values() - before.values()).max()
         stats.update(max_abs_dq=change, epsilon=after.epsilon(after.step, after.episode),
                      alpha=after.alpha(after.step, after.episode))
@@ -346,26 +450,38 @@ def recent_mean_return(lanes: Lane, window: int = 100) -> jax.Array:
     return jax.vmap(one)(lanes)
 
 
-def blocks_for_next_chunk(config: TrainConfig, done: np.ndarray, before: np.ndarray | None, blocks: int) -> int:
+def chunk_length(config: TrainConfig) -> int:
+    """Env steps per lane of a full chunk: `eval_every` for a deep agent that evaluates on its
+    own schedule (so every chunk ends in an evaluation), else `chunk_steps`."""
+    return config.eval_every if config.is_deep and config.eval_every is not None else config.chunk_steps
+
+
+def blocks_for_next_chunk(config: TrainConfig, done: np.ndarray, before: np.ndarray | None, blocks: int,
+                          block: int = BLOCK_STEPS, steps_done: np.ndarray | None = None) -> int:
     """Blocks the next chunk runs: a full chunk, or, near the end, about what the slowest lane
-    still needs (its remaining episodes at the last chunk's steps per episode, plus a margin),
-    so finished lanes idle for less. The numbers trained are the same either way: blocks are the
-    unit of randomness, chunks only decide when the host looks.
+    still needs (its remaining episodes at the last chunk's steps per episode, plus a margin;
+    or its remaining steps under a step budget), so finished lanes idle for less. The numbers
+    trained are the same either way: blocks are the unit of randomness, chunks only decide when
+    the host looks.
 
     Args:
         done: [L] episodes finished after the last chunk; before: [L] before it (None at the
-            start); blocks: the blocks the last chunk ran.
+            start); blocks: the blocks the last chunk ran; block: env steps per block;
+            steps_done: [L] env steps taken so far (used with `config.steps`).
     """
-    full = max(1, -(-config.chunk_steps // BLOCK_STEPS))
+    full = max(1, -(-chunk_length(config) // block))
+    if config.steps is not None and steps_done is not None:
+        remaining_steps = int(config.steps - np.min(steps_done))
+        full = int(np.clip(-(-remaining_steps // block), 1, full))
     remaining = config.episodes - done
     if before is None or not np.any(remaining > 0):
         return full
     gained = (done - before)[remaining > 0]
     if np.any(gained <= 0):
         return full
-    steps_per_episode = blocks * BLOCK_STEPS / gained
-    needed = float(np.max(remaining[remaining > 0] * steps_per_episode)) * 1.1 + BLOCK_STEPS / 2
-    return int(np.clip(np.ceil(needed / BLOCK_STEPS), 1, full))
+    steps_per_episode = blocks * block / gained
+    needed = float(np.max(remaining[remaining > 0] * steps_per_episode)) * 1.1 + block / 2
+    return int(np.clip(np.ceil(needed / block), 1, full))
 
 
 def _lane_sharding(n_lanes: int):
@@ -378,10 +494,10 @@ def _lane_sharding(n_lanes: int):
     return NamedSharding(Mesh(np.array(devices), ("lanes",)), P("lanes"))
 
 
-def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, params):
+def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, params, steps: int | None = None):
     """The compiled chunk program for these lanes, with the lanes placed where it expects them."""
     n_lanes = int(lanes.episodes_done.shape[0])
-    chunk = make_chunk(env, agent, episodes, chunk_steps)
+    chunk = make_chunk(env, agent, episodes, chunk_steps, steps)
     sharding = _lane_sharding(n_lanes)
     if sharding is not None:
         from jax.sharding import PartitionSpec as P
@@ -413,6 +529,13 @@ class TrainResult:
         chunk_log: one dict per chunk (episodes done, epsilon, max |dQ|, seconds).
         compile_seconds: compiling the chunk program; train_seconds: running it.
         stopped_early: the target return was reached before the episode budget.
+        eval_log: deep agents' greedy evaluations during training, one dict per evaluation
+            (`step` [L], `seconds` since training began, `mean_return` [L]).
+        best_params: deep agents: each lane's network parameters [L] at its best evaluation.
+        best_return: [L] the best evaluation mean return of each lane (deep agents).
+        solved_seconds: [L] seconds from the start of `train` (compile included) to the
+            evaluation at which each lane was first solved; nan if never.
+        solved_step: [L] env steps of the lane at that evaluation (-1 if never).
     """
 
     config: TrainConfig
@@ -424,6 +547,11 @@ class TrainResult:
     compile_seconds: float
     train_seconds: float
     stopped_early: bool = False
+    eval_log: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    best_params: Any = None
+    best_return: np.ndarray | None = None
+    solved_seconds: np.ndarray | None = None
+    solved_step: np.ndarray | None = None
 
     @property
     def n_lanes(self) -> int:
@@ -476,21 +604,46 @@ class TrainResult:
         return frame
 
 
-def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None = None):
-    """Validate `config` and build its env, grid points (`config.grid()` unless given) and agents."""
+def make_env(config: TrainConfig):
+    """The env of `config`: `make(env, **env_kwargs)`, then its wrappers in order."""
+    from qlearn.envs import make
+
+    env = make(config.env, **config.env_kwargs)
+    if config.wrappers:
+        from qlearn.envs import wrappers
+
+        for wrapper in config.wrappers:
+            env = wrappers.from_config(env, wrapper)
+    return env
+
+
+def unwrap(env):
+    """(the innermost env, the configs of the wrappers around it, innermost first)."""
+    configs = []
+    while hasattr(env, "wrapper_config"):
+        configs.insert(0, env.wrapper_config())
+        env = env.env
+    return env, configs
+
+
+def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None = None, network=None):
+    """Validate `config` and build its env, grid points (`config.grid()` unless given) and agents
+    (`network`: a deep agent's own network instead of the built-in one)."""
     validate(config)
     if env is None:
-        from qlearn.envs import make
-
-        env = make(config.env, **config.env_kwargs)
+        env = make_env(config)
     spec = env.spec
-    if not spec.is_tabular:
+    if spec.n_actions is None:
+        raise QlearnError(
+            f"{spec.id} has a continuous action space and {config.algo} picks one of finitely many actions; "
+            "wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5) (or pass --discrete-actions 5).")
+    if not spec.is_tabular and not config.is_deep and config.algo != "random":
         raise QlearnError(
             f"{spec.id} has a continuous observation space {spec.obs_shape} and {config.algo} needs a "
             "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
             "(bins), or use a deep Q-network.")
     points = config.grid() if points is None else points
-    agents = [agent_for(config, point) for point in points]
+    agents = [agent_for(config, point, spec, network) for point in points]
     return env, points, agents
 
 
@@ -499,7 +652,12 @@ def initial_agent_states(config: TrainConfig, env, agents):
     keys `init_lane` splits off each seed's key."""
     keys = jax.random.split(jax.random.key(config.seed), config.seeds)
     agent_keys = jax.vmap(lambda k: jax.random.split(k, 4)[2])(keys)
-    per_point = [jax.vmap(lambda k, a=a: a.init(k, env.spec))(agent_keys) for a in agents]
+    def init_all(agent):
+        init = jax.vmap(lambda k: agent.init(k, env.spec))
+        # A network's init is many small ops: run eagerly each is compiled on its own (seconds).
+        return (jax.jit(init) if getattr(agent, "is_deep", False) else init)(agent_keys)
+
+    per_point = [init_all(a) for a in agents]
     try:
         return stack(per_point)
     except ValueError as error:
@@ -520,7 +678,7 @@ def initial_lanes(config: TrainConfig, env, agents) -> Lane:
 
 def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = None,
           chunk_log: list | None = None, on_chunk: Callable | None = None,
-          points: list[dict[str, Any]] | None = None, **overrides) -> TrainResult:
+          points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult:
     """Train every grid point on every seed in one compiled program.
 
     Args:
@@ -533,16 +691,15 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
             progress bars and checkpoints); returning True stops training.
         points: the grid points to train (full dicts of GRID_PARAMS) instead of `config.grid()`,
             e.g. random-search samples, which are not a product of lists.
+        network: a deep agent's network instead of the built-in MLP: any Flax module mapping
+            [B, *obs_shape] observations to [B, n_actions] values, or a `KerasQNetwork`.
 
     Returns:
         a `TrainResult`.
     """
-    if isinstance(env, str):  # `env` is both this argument and a config field: an id means the field
-        overrides["env"], env = env, None
-    config = dataclasses.replace(config or TrainConfig(), **overrides)
-    if env is not None:  # record the env actually trained on, so the run can be rebuilt
-        config = dataclasses.replace(config, env=env.spec.id, env_kwargs=dict(env.spec.kwargs))
-    env, points, agents = prepare(config, env, points)
+    began = time.perf_counter()
+    config = resolve_config(config, env, overrides)
+    env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     if getattr(env, "is_host", False):
         from qlearn.host import train_host
 
@@ -550,15 +707,19 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
     params = env.default_params
     lanes = initial_lanes(config, env, agents) if resume is None else resume
     started = time.perf_counter()
-    compiled, lanes = compile_chunk(env, agents[0], config.episodes, config.chunk_steps, lanes, params)
+    compiled, lanes = compile_chunk(env, agents[0], config.episodes, chunk_length(config), lanes, params,
+                                    config.steps)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes,
                          chunk_log=list(chunk_log or []), compile_seconds=time.perf_counter() - started,
                          train_seconds=sum(c["seconds"] for c in chunk_log or []))
+    tracker = SolveTracker(config, env, agents[0], params, began) if config.is_deep else None
+    block = block_steps(agents[0])
     previous, blocks = None, 0
-    while not bool(np.all(result.episodes_done >= config.episodes)):
+    while not finished(config, result):
         started = time.perf_counter()
         done_before = result.episodes_done
-        blocks = blocks_for_next_chunk(config, done_before, previous, blocks)
+        blocks = blocks_for_next_chunk(config, done_before, previous, blocks, block,
+                                       np.asarray(result.lanes.agent.step))
         previous = done_before
         lanes, stats = compiled(result.lanes, params, jnp.int32(blocks))
         done = np.asarray(lanes.episodes_done)  # waits for the chunk to finish
@@ -566,12 +727,97 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
         result.lanes = lanes
         result.train_seconds += seconds
         result.chunk_log.append(_chunk_entry(stats, done, seconds))
-        if config.target_return is not None and not result.stopped_early:
+        if tracker is not None:
+            result.stopped_early = tracker.evaluate(result)
+        elif config.target_return is not None and not result.stopped_early:
             recent = np.asarray(recent_mean_return(lanes))
             result.stopped_early = bool(np.all(recent >= config.target_return))
         if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
             break
     return result
+
+
+def resolve_config(config: TrainConfig | None, env, overrides: dict[str, Any]) -> TrainConfig:
+    """The config `train` runs: `config` with `overrides` (DQNConfig fields go into `dqn`), and
+    the env actually trained on recorded, so the run can be rebuilt."""
+    overrides = dict(overrides)
+    if isinstance(env, str):  # `env` is both an argument and a config field: an id means the field
+        overrides["env"] = env
+    config = config or TrainConfig()
+    dqn_names = {f.name for f in dataclasses.fields(DQNConfig)} - {f.name for f in dataclasses.fields(TrainConfig)}
+    dqn_overrides = {k: overrides.pop(k) for k in list(overrides) if k in dqn_names}
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(TrainConfig)})
+    if unknown:
+        raise QlearnError(f"train() got unknown option(s) {', '.join(unknown)}; see qlearn.TrainConfig and "
+                          "qlearn.agents.dqn.DQNConfig for the options.")
+    config = dataclasses.replace(config, **overrides)
+    if dqn_overrides:
+        config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn_config(), **dqn_overrides))
+    if env is not None and not isinstance(env, str):
+        base, wrappers = unwrap(env)
+        config = dataclasses.replace(config, env=base.spec.id, env_kwargs=dict(base.spec.kwargs), wrappers=wrappers)
+    return config
+
+
+def finished(config: TrainConfig, result: TrainResult) -> bool:
+    """Every lane has used its budget: its episodes, or its env steps."""
+    if bool(np.all(result.episodes_done >= config.episodes)):
+        return True
+    return config.steps is not None and bool(np.all(np.asarray(result.lanes.agent.step) >= config.steps))
+
+
+def solve_threshold(config: TrainConfig, spec) -> float | None:
+    """The mean greedy return that counts as solved: `target_return`, else Gymnasium's threshold."""
+    return config.target_return if config.target_return is not None else spec.reward_threshold
+
+
+class SolveTracker:
+    """Greedy evaluations of a deep agent during training: best parameters and early stop.
+
+    After each chunk every lane's greedy policy plays `solve_episodes` episodes (one compiled,
+    vmapped program); a lane's parameters are kept when they beat its best so far; training
+    stops once every lane has been solved at some evaluation (its best parameters then are
+    solved ones, whatever later training did to the network).
+    """
+
+    def __init__(self, config: TrainConfig, env, agent, params, began: float):
+        from qlearn.evaluation import rollouts
+
+        self.config, self.began = config, began
+        self.threshold = solve_threshold(config, env.spec)
+        episodes = config.solve_episodes
+
+        def lane_returns(agent_state, key):
+            return rollouts(env, agent, agent_state, params, key, episodes)["return"]
+
+        self.returns = jax.jit(jax.vmap(lane_returns))
+        self.key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
+
+    def evaluate(self, result: TrainResult) -> bool:
+        """Evaluate every lane, update the result's best/solved records; True when all solved."""
+        n_lanes = result.n_lanes
+        self.key, key = jax.random.split(self.key)
+        states = result.lanes.agent
+        mean = np.asarray(self.returns(states, jax.random.split(key, n_lanes))).mean(axis=1)
+        steps = np.asarray(states.step)
+        seconds = time.perf_counter() - self.began
+        result.eval_log.append({"step": steps.tolist(), "seconds": seconds, "mean_return": mean.tolist()})
+        if result.best_return is None:
+            result.best_return = np.full(n_lanes, -np.inf)
+            result.solved_seconds = np.full(n_lanes, np.nan)
+            result.solved_step = np.full(n_lanes, -1, np.int64)
+            result.best_params = states.params
+        better = mean > result.best_return
+        result.best_return = np.where(better, mean, result.best_return)
+        result.best_params = jax.tree.map(
+            lambda new, old: jnp.where(better.reshape(-1, *[1] * (new.ndim - 1)), new, old),
+            states.params, result.best_params)
+        if self.threshold is None:
+            return False
+        newly = (mean >= self.threshold) & (result.solved_step < 0)
+        result.solved_seconds = np.where(newly, seconds, result.solved_seconds)
+        result.solved_step = np.where(newly, steps, result.solved_step)
+        return bool(np.all(result.solved_step >= 0))
 
 
 def _chunk_entry(stats: dict, episodes_done: np.ndarray, seconds: float) -> dict[str, Any]:

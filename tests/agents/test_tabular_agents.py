@@ -239,7 +239,7 @@ def test_double_q_acts_on_the_sum_of_its_tables():
 
 
 def test_init_fills_tables_with_initial_q():
-    for rule in agents.ALGOS[:-1]:
+    for rule in agents.RULES:
         state = agents.make_agent(rule, initial_q=2.5).init(jax.random.key(0), SPEC3)
         assert state.q.shape == (2, 3) and np.all(np.asarray(state.q) == 2.5)
         assert (state.q2 is not None) == (rule == "double-q")

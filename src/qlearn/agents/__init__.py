@@ -7,7 +7,8 @@ from qlearn.agents.random import RandomAgent
 from qlearn.agents.tabular import RULES, TabularAgent
 from qlearn.errors import QlearnError
 
-ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random")
+DEEP_ALGOS = ("q-network", "dqn")
+ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random", *DEEP_ALGOS)
 
 
 def q_learning(**hyper) -> TabularAgent:
@@ -44,5 +45,5 @@ def make_agent(algo: str, **hyper):
     return TabularAgent(rule=algo, **hyper)
 
 
-__all__ = ["ALGOS", "RandomAgent", "TabularAgent", "Transition", "double_q", "expected_sarsa",
+__all__ = ["ALGOS", "DEEP_ALGOS", "RandomAgent", "TabularAgent", "Transition", "double_q", "expected_sarsa",
            "make_agent", "q_learning", "random", "sarsa"]

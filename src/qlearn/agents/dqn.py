@@ -1,0 +1,372 @@
+"""The DQN family (Mnih et al. 2015) and the book's Q-network, as pure functions over one state.
+
+One `DQNAgent` covers them all; its `DQNConfig` switches the parts on and off:
+
+- experience replay (`replay`), uniform or prioritized (`prioritized`, Schaul et al. 2016), with
+  importance weights; without replay the agent learns from the latest transitions only;
+- a target network (`target_update` env steps between updates, `tau` for Polyak averaging);
+- double DQN targets (`double`, van Hasselt et al. 2016), a dueling head (`dueling`);
+- n-step returns (`n_step`), Huber or MSE loss, gradient clipping, several parallel envs.
+
+The training loop (`qlearn.training`) drives the agent with three pure functions per lane:
+
+    action = agent.act(state, obs, u)                 # one observation, one uniform
+    state = agent.observe(state, transitions)         # [E] transitions of the parallel envs
+    state = agent.update(state, active)               # one gradient step (held back until ready)
+
+Terminated is not truncated: the replay buffer keeps both flags, and a target bootstraps from
+`next_obs` unless the episode terminated there (`qlearn.agents.td`).
+
+Chapter 5's Q-network is this agent with a bias-free linear layer on one-hot states, no replay,
+no target network and plain SGD (`q_network_config`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from qlearn import exploration
+from qlearn.agents import replay as replay_lib
+from qlearn.agents import td
+from qlearn.agents.base import Transition
+from qlearn.agents.networks import build_network, encode_observations
+from qlearn.errors import QlearnError
+from qlearn.schedules import Schedule, as_schedule
+
+LOSSES = ("huber", "mse")
+OPTIMIZERS = ("adam", "sgd")
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    """The static choices and sizes of a DQN (saved in run.json under "dqn").
+
+    Attributes:
+        hidden: units of each hidden layer of the built-in MLP.
+        dueling: a dueling head (value + advantage streams).
+        linear: a single bias-free linear layer instead of the MLP (the book's chapter 5 Q-network).
+        learning_rate: the optimiser's step size (> 0).
+        optimizer: "adam" or "sgd".
+        max_grad_norm: clip gradients to this global norm; None: no clipping.
+        loss: "huber" (smooth L1, delta 1) or "mse".
+        replay: learn from a replay buffer; False learns from the latest transitions only.
+        buffer_size: transitions the replay buffer holds (all envs together).
+        batch_size: transitions per gradient step (with replay).
+        learning_starts: env steps before the first gradient step.
+        train_frequency: env steps of each env between rounds of gradient steps.
+        gradient_steps: gradient steps per round.
+        target_update: env steps between target network updates; 0 means no target network
+            (bootstrap from the online network itself).
+        tau: target update weight: 1 copies the online network, < 1 is Polyak averaging
+            target <- tau * online + (1 - tau) * target.
+        double: double DQN targets (the online network picks a', the target network values it).
+        n_step: steps summed before bootstrapping (1 is plain one-step Q-learning).
+        prioritized: prioritized replay (proportional).
+        per_alpha: how strongly priorities shape sampling (0 is uniform).
+        per_beta: the importance-weight exponent at the start; it rises linearly to 1 by the end
+            of the step budget.
+        num_envs: parallel envs per lane, stepped together.
+        exploration_fraction: share of the step budget over which epsilon falls linearly from
+            `epsilon` to `epsilon_min` (with an episode budget, `epsilon_decay` per episode applies).
+    """
+
+    hidden: tuple[int, ...] = (64, 64)
+    dueling: bool = False
+    linear: bool = False
+    learning_rate: float = 1e-3
+    optimizer: str = "adam"
+    max_grad_norm: float | None = 10.0
+    loss: str = "huber"
+    replay: bool = True
+    buffer_size: int = 50_000
+    batch_size: int = 64
+    learning_starts: int = 1000
+    train_frequency: int = 4
+    gradient_steps: int = 1
+    target_update: int = 500
+    tau: float = 1.0
+    double: bool = False
+    n_step: int = 1
+    prioritized: bool = False
+    per_alpha: float = 0.6
+    per_beta: float = 0.4
+    num_envs: int = 1
+    exploration_fraction: float = 0.1
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["hidden"] = list(self.hidden)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "DQNConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        data = {k: v for k, v in data.items() if k in known}
+        if "hidden" in data:
+            data["hidden"] = tuple(data["hidden"])
+        return cls(**data)
+
+
+def q_network_config(learning_rate: float = 0.1) -> DQNConfig:
+    """The book's chapter 5 Q-network: linear on one-hot states, no replay or target, plain SGD."""
+    return DQNConfig(linear=True, learning_rate=learning_rate, optimizer="sgd", max_grad_norm=None, loss="mse",
+                     replay=False, learning_starts=0, train_frequency=1, gradient_steps=1, target_update=0)
+
+
+def validate_dqn(config: DQNConfig) -> None:
+    """Refuse impossible sizes and settings with one sentence each."""
+    whole = {"buffer_size": 1, "batch_size": 1, "learning_starts": 0, "train_frequency": 1,
+             "gradient_steps": 1, "target_update": 0, "n_step": 1, "num_envs": 1}
+    for name, least in whole.items():
+        value = getattr(config, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < least:
+            raise QlearnError(f"{name} must be a whole number >= {least}, got {value!r}.")
+    if not config.learning_rate > 0:
+        raise QlearnError(f"learning_rate must be > 0, got {config.learning_rate!r}; e.g. 1e-3.")
+    if config.max_grad_norm is not None and not config.max_grad_norm > 0:
+        raise QlearnError(f"max_grad_norm must be > 0 (or None for no clipping), got {config.max_grad_norm!r}.")
+    if config.loss not in LOSSES:
+        raise QlearnError(f"Unknown loss {config.loss!r}; choose huber or mse.")
+    if config.optimizer not in OPTIMIZERS:
+        raise QlearnError(f"Unknown optimizer {config.optimizer!r}; choose adam or sgd.")
+    if not 0.0 < config.tau <= 1.0:
+        raise QlearnError(f"tau must be in (0, 1], got {config.tau!r}; 1 copies the online network.")
+    if not 0.0 <= config.exploration_fraction <= 1.0:
+        raise QlearnError(f"exploration_fraction must be in [0, 1], got {config.exploration_fraction!r}.")
+    if not 0.0 <= config.per_alpha <= 1.0 or not 0.0 <= config.per_beta <= 1.0:
+        raise QlearnError(f"per_alpha and per_beta must be in [0, 1], got {config.per_alpha!r} and {config.per_beta!r}.")
+    if config.replay:
+        rows = config.buffer_size // config.num_envs
+        if config.batch_size > config.buffer_size:
+            raise QlearnError(f"batch_size {config.batch_size} is larger than buffer_size {config.buffer_size}; "
+                              "a batch is drawn from the buffer, so make the buffer at least as large.")
+        if rows <= config.n_step:
+            raise QlearnError(f"buffer_size {config.buffer_size} over {config.num_envs} envs leaves {rows} rows, "
+                              f"too few for {config.n_step}-step returns; make the buffer larger.")
+    else:
+        if config.prioritized:
+            raise QlearnError("prioritized replay needs a replay buffer; drop --no-replay or --per.")
+        if config.n_step > 1:
+            raise QlearnError(f"{config.n_step}-step returns need a replay buffer; drop --no-replay or use --n-step 1.")
+
+
+@struct.dataclass
+class DQNState:
+    """Everything a DQN lane learns and counts (a pytree; every number an array).
+
+    Attributes:
+        params: the online network's parameters; target_params: the target network's (the same
+            object as `params` is not kept: without a target network they are simply unused).
+        opt_state: the optimiser's state (the learning rate lives in it, injected).
+        buffer: the replay buffer ([T, E] rows), or None without replay.
+        recent: the latest [E] transitions (what the agent learns from without replay).
+        gamma, epsilon: discount and exploration rate schedules.
+        step: int32 env steps taken (all envs of the lane); episode: int32 episodes finished.
+        updates: int32 gradient steps taken; target_step: int32 env step of the last target update.
+        loss: float32 the latest gradient step's loss.
+        key_data: uint32 raw PRNG key for sampling the replay buffer.
+    """
+
+    params: Any
+    target_params: Any
+    opt_state: Any
+    buffer: Any
+    recent: Transition
+    gamma: Schedule
+    epsilon: Schedule
+    step: jax.Array
+    episode: jax.Array
+    updates: jax.Array
+    target_step: jax.Array
+    loss: jax.Array
+    key_data: jax.Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DQNAgent:
+    """A deep Q-learning agent; static choices here, numbers in its `DQNState`.
+
+    Attributes:
+        config: the DQN's parts and sizes.
+        spec: the env spec it acts in (observation shape, actions).
+        gamma: discount (a number or a Schedule); epsilon: exploration rate (number or Schedule).
+        steps: the step budget the PER beta anneals over (None: beta stays at `per_beta`).
+        network: a network with Flax's `init` / `apply` (None: the built-in one of `config`).
+        tie_break: greedy ties, "random" or "first".
+    """
+
+    config: DQNConfig
+    spec: Any
+    gamma: float | Schedule = 0.99
+    epsilon: float | Schedule = 0.05
+    steps: int | None = None
+    network: Any = None
+    tie_break: str = "random"
+    rule: str = "dqn"
+
+    def __post_init__(self):
+        validate_dqn(self.config)
+        if self.spec.n_actions is None:
+            raise QlearnError(f"{self.spec.id} has a continuous action space; a DQN picks one of finitely many "
+                              "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
+        if self.network is None:
+            c = self.config
+            object.__setattr__(self, "network", build_network(self.spec.n_actions, c.hidden, c.dueling, c.linear))
+
+    # -- the protocol the training loop and evaluation use ---------------------------------------
+    name = property(lambda self: self.rule)
+    needs_next_action = False
+    is_deep = True
+
+    @property
+    def noise_size(self) -> int:
+        """Uniforms per env step: one for the epsilon-greedy decision."""
+        return 1
+
+    @property
+    def num_envs(self) -> int:
+        return self.config.num_envs
+
+    def _encode(self, obs):
+        return encode_observations(obs, self.spec.n_states)
+
+    def q_values(self, params, obs: jax.Array) -> jax.Array:
+        """[B, A] Q-values of a batch of observations [B, *obs_shape]."""
+        return self.network.apply(params, self._encode(obs))
+
+    def optimizer(self) -> optax.GradientTransformation:
+        make = optax.adam if self.config.optimizer == "adam" else optax.sgd
+        inner = optax.inject_hyperparams(make)(learning_rate=self.config.learning_rate)
+        if self.config.max_grad_norm is None:
+            return inner
+        return optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm), inner)
+
+    def init(self, key: jax.Array, spec=None) -> DQNState:
+        """Fresh network weights (target = online), an empty buffer, counters at zero."""
+        del spec  # the agent was built for its spec
+        init_key, replay_key = jax.random.split(key)
+        obs_dtype = jnp.int32 if self.spec.n_states is not None else jnp.float32
+        sample = jnp.zeros((1, *self.spec.obs_shape), obs_dtype)
+        params = self.network.init(init_key, self._encode(sample))
+        c = self.config
+        buffer = None
+        if c.replay:
+            buffer = replay_lib.replay_init(c.buffer_size, c.num_envs, self.spec.obs_shape, obs_dtype)
+        zeros_obs = jnp.zeros((c.num_envs, *self.spec.obs_shape), obs_dtype)
+        recent = Transition(obs=zeros_obs, action=jnp.zeros(c.num_envs, jnp.int32), reward=jnp.zeros(c.num_envs),
+                            next_obs=zeros_obs, terminated=jnp.zeros(c.num_envs, bool),
+                            truncated=jnp.zeros(c.num_envs, bool), next_action=jnp.full(c.num_envs, -1, jnp.int32),
+                            mask=jnp.zeros(c.num_envs))
+        return DQNState(
+            params=params, target_params=params, opt_state=self.optimizer().init(params), buffer=buffer,
+            recent=recent, gamma=as_schedule(self.gamma), epsilon=as_schedule(self.epsilon),
+            step=jnp.int32(0), episode=jnp.int32(0), updates=jnp.int32(0), target_step=jnp.int32(0),
+            loss=jnp.float32(0), key_data=jax.random.key_data(replay_key),
+        )
+
+    def act(self, state: DQNState, obs, u, explore: bool = True):
+        """int32 action for one observation: epsilon-greedy on the online network, or greedy."""
+        q_row = self.q_values(state.params, jnp.asarray(obs)[None])[0]
+        if not explore:
+            return exploration.greedy(q_row, u, self.tie_break)
+        epsilon = state.epsilon(state.step, state.episode)
+        return exploration.epsilon_greedy(q_row, u, epsilon, self.tie_break)
+
+    def policy_probs(self, state: DQNState, n_states: int | None = None, explore: bool = False):
+        """[S, A] the greedy policy over every discrete state (tabular envs only; exact evaluation)."""
+        del explore
+        n_states = self.spec.n_states if n_states is None else n_states
+        q = self.q_values(state.params, jnp.arange(n_states))
+        return jax.vmap(lambda row: exploration.greedy_probs(row, self.tie_break))(q)
+
+    def q_table(self, state: DQNState) -> jax.Array:
+        """[S, A] the Q-values of every discrete state (tabular envs only)."""
+        return self.q_values(state.params, jnp.arange(self.spec.n_states))
+
+    def observe(self, state: DQNState, t: Transition) -> DQNState:
+        """Store the [E] transitions of one step of the parallel envs and count them.
+
+        `t.mask` [E] is 0 for an idle lane (one that has used its budget): its transitions are
+        neither stored nor counted.
+        """
+        live = t.mask > 0
+        if self.config.replay:
+            added = replay_lib.replay_add(state.buffer, t.obs, t.action, t.reward, t.next_obs, t.terminated,
+                                          t.truncated)
+            buffer = jax.tree.map(lambda new, old: jnp.where(live[0], new, old), added, state.buffer)
+            state = state.replace(buffer=buffer)
+        done = (t.terminated | t.truncated) & live
+        return state.replace(recent=t, step=state.step + jnp.sum(live).astype(jnp.int32),
+                             episode=state.episode + jnp.sum(done).astype(jnp.int32))
+
+    def ready(self, state: DQNState, active) -> jax.Array:
+        """bool: whether gradient steps run now (an active lane past `learning_starts`)."""
+        return active & (state.step >= self.config.learning_starts)
+
+    def update(self, state: DQNState, active) -> DQNState:
+        """One gradient step on a batch (replay) or the latest transitions, when `ready`."""
+        key, sample_key = jax.random.split(jax.random.wrap_key_data(state.key_data))
+        batch, index, weights = self._batch(state, sample_key)
+        target_params = state.target_params if self.config.target_update > 0 else state.params
+
+        def loss_fn(params):
+            q = self.q_values(params, batch.obs)
+            q_next_target = self.q_values(target_params, batch.next_obs)
+            q_next_online = self.q_values(params, batch.next_obs) if self.config.double else None
+            target = td.dqn_target(batch.reward, batch.discount, q_next_target, q_next_online, self.config.double)
+            return td.td_loss(q, batch.action, target, weights, self.config.loss)
+
+        (loss, td_error), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+        updates, opt_state = self.optimizer().update(grads, state.opt_state, state.params)
+        learned = state.replace(params=optax.apply_updates(state.params, updates), opt_state=opt_state,
+                                updates=state.updates + 1, loss=loss)
+        if self.config.prioritized:
+            learned = learned.replace(buffer=replay_lib.replay_update_priorities(
+                state.buffer, index, td_error, self.config.per_alpha))
+        ready = self.ready(state, active)
+        state = jax.tree.map(lambda new, old: jnp.where(ready, new, old), learned, state)
+        return state.replace(key_data=jax.random.key_data(key))
+
+    def update_target(self, state: DQNState) -> DQNState:
+        """Move the target network toward the online one once `target_update` env steps passed."""
+        if self.config.target_update <= 0:
+            return state
+        due = (state.step - state.target_step >= self.config.target_update) & (state.updates > 0)
+        moved = (state.params if self.config.tau >= 1.0
+                 else td.polyak(state.target_params, state.params, self.config.tau))
+        return state.replace(target_params=td.hard_update(state.target_params, moved, due),
+                             target_step=jnp.where(due, state.step, state.target_step))
+
+    def _batch(self, state: DQNState, key):
+        """(batch, index, weights) to learn from: sampled from the replay, or the latest [E]."""
+        gamma = state.gamma(state.step, state.episode)
+        c = self.config
+        if c.replay:
+            return replay_lib.replay_sample(state.buffer, key, c.batch_size, n_step=c.n_step, gamma=gamma,
+                                            prioritized=c.prioritized, alpha=c.per_alpha, beta=self._beta(state))
+        t = state.recent
+        discount = gamma * (1.0 - t.terminated.astype(jnp.float32))
+        batch = replay_lib.NStepBatch(obs=t.obs, action=t.action, reward=t.reward, next_obs=t.next_obs,
+                                      discount=discount, terminated=t.terminated, truncated=t.truncated)
+        return batch, None, t.mask
+
+    def _beta(self, state: DQNState):
+        """The PER importance exponent: `per_beta` rising linearly to 1 over the step budget."""
+        if self.steps is None:
+            return jnp.float32(self.config.per_beta)
+        fraction = jnp.clip(state.step / self.steps, 0.0, 1.0)
+        return self.config.per_beta + (1.0 - self.config.per_beta) * fraction
+
+    def learn(self, state: DQNState, t: Transition, u=0.0) -> DQNState:
+        """observe + update + target for a single (unbatched) transition: the tabular protocol."""
+        del u
+        batched = jax.tree.map(lambda x: jnp.asarray(x)[None], t)
+        state = self.observe(state, batched)
+        state = self.update(state, t.mask > 0)
+        return self.update_target(state)
