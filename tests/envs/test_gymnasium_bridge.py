@@ -51,6 +51,17 @@ def test_taxi_action_mask_is_for_the_returned_observation():
     assert isinstance(info["action_mask"], np.ndarray) and info["action_mask"].dtype == np.int8
 
 
+@pytest.mark.parametrize("env_id, kwargs", [("CartPole-v1", {"max_episode_steps": 50}), ("Pendulum-v1", {"g": 9.81}),
+                                            ("MountainCar-v0", {}), ("Acrobot-v1", {})])
+def test_classic_control_becomes_gymnasiums_own_env(env_id, kwargs):
+    env = to_gymnasium(make(env_id, **kwargs), seed=4)
+    reference = gymnasium.make(env_id, **kwargs)
+    assert env.spec.id == env_id and env.spec.max_episode_steps == reference.spec.max_episode_steps
+    assert env.spec.kwargs == reference.spec.kwargs
+    reference.unwrapped.np_random = np.random.default_rng(4)
+    np.testing.assert_array_equal(env.reset()[0], reference.reset()[0])
+
+
 def test_reset_seed_is_reproducible_and_rgb_renders():
     env = to_gymnasium(make("Taxi-v4"), render_mode="rgb_array")
     assert env.reset(seed=3)[0] == env.reset(seed=3)[0]
@@ -60,7 +71,9 @@ def test_reset_seed_is_reproducible_and_rgb_renders():
 
 def test_bad_input():
     with pytest.raises(QlearnError, match="native env"):
-        to_gymnasium(make("CartPole-v1"))
+        to_gymnasium(make("Blackjack-v1"))
+    with pytest.raises(QlearnError, match="params"):
+        to_gymnasium(make("CartPole-v1"), params=make("CartPole-v1").default_params)
     with pytest.raises(QlearnError, match="render_mode"):
         to_gymnasium(make("Taxi-v4"), render_mode="human")
     env = to_gymnasium(make("Taxi-v4"), seed=0)

@@ -3,6 +3,7 @@
 import logging
 
 import gymnasium
+import numpy as np
 import pytest
 
 from qlearn.envs import HostEnv, Taxi, make, native_ids
@@ -19,8 +20,19 @@ def test_native_spec_matches_gymnasium_registry(env_id):
     assert env.spec.max_steps == registered.max_episode_steps
     assert env.spec.reward_threshold == registered.reward_threshold
     gym_env = gymnasium.make(env_id, **env.spec.kwargs)
-    assert env.spec.n_states == gym_env.observation_space.n
-    assert env.spec.n_actions == gym_env.action_space.n
+    obs_space, action_space = gym_env.observation_space, gym_env.action_space
+    if env.spec.is_tabular:
+        assert env.spec.n_states == obs_space.n
+    else:
+        assert env.spec.obs_shape == obs_space.shape and env.spec.n_states is None
+        np.testing.assert_array_equal(np.float32(env.spec.obs_low), obs_space.low)
+        np.testing.assert_array_equal(np.float32(env.spec.obs_high), obs_space.high)
+    if isinstance(action_space, gymnasium.spaces.Discrete):
+        assert env.spec.n_actions == action_space.n and env.spec.action_shape == ()
+    else:
+        assert env.spec.n_actions is None and env.spec.action_shape == action_space.shape
+        np.testing.assert_array_equal(np.float32(env.spec.action_low), action_space.low)
+        np.testing.assert_array_equal(np.float32(env.spec.action_high), action_space.high)
 
 
 @pytest.mark.parametrize(
@@ -97,8 +109,8 @@ def test_host_env_for_blackjack():
 
 
 def test_host_env_spec_from_spaces():
-    cartpole = make("CartPole-v1")
-    assert cartpole.spec.obs_shape == (4,) and cartpole.spec.n_actions == 2 and cartpole.spec.max_steps == 500
+    cartpole = make(gymnasium.make("CartPole-v1"))
+    assert isinstance(cartpole, HostEnv) and cartpole.spec.obs_shape == (4,) and cartpole.spec.n_actions == 2 and cartpole.spec.max_steps == 500
     pendulum = make(gymnasium.make("Pendulum-v1"))
     assert pendulum.spec.n_actions == 0 and pendulum.action_space.shape == (1,)
     assert make(cartpole) is cartpole

@@ -1,17 +1,26 @@
 """Functional JAX environments that match Gymnasium step for step, and the Gymnasium bridge."""
 
+from qlearn.envs.acrobot import Acrobot
+from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
-from qlearn.envs.core import EnvSpec, TabularEnv, TransitionTable
+from qlearn.envs.core import EnvSpec, NativeEnv, TabularEnv, TransitionTable
 from qlearn.envs.frozen_lake import FrozenLake, generate_random_map
 from qlearn.envs.gymnasium import HostEnv, to_gymnasium
+from qlearn.envs.mountain_car import MountainCar
+from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.registry import make, native_ids
 from qlearn.envs.taxi import Taxi
 
 __all__ = [
+    "Acrobot",
+    "CartPole",
     "CliffWalking",
     "EnvSpec",
     "FrozenLake",
     "HostEnv",
+    "MountainCar",
+    "NativeEnv",
+    "Pendulum",
     "TabularEnv",
     "Taxi",
     "TransitionTable",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 
 from qlearn.errors import QlearnError
@@ -34,3 +35,10 @@ def check_max_steps(value) -> int | None:
             f"max_episode_steps={value!r} is not allowed; give a positive int, or None for no time limit."
         )
     return int(value)
+
+
+def check_real(name: str, value, example: str) -> float:
+    """`value` as a finite float, else a QlearnError (`example` shows a good value)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise QlearnError(f"{name}={value!r} is not allowed; give a finite number such as {name}={example}.")
+    return float(value)

@@ -1,4 +1,4 @@
-"""The environment protocol: specs, transition tables and the auto-resetting tabular env.
+"""The environment protocol: specs, the auto-resetting `NativeEnv`, and table-driven envs.
 
 Every native environment is a small object with pure, jit-able methods (modelled on gymnax):
 
@@ -34,26 +34,42 @@ class EnvSpec:
 
     Attributes:
         id: the id the env was made with (Gymnasium's current id for native envs).
-        n_actions: size of the discrete action space.
+        n_actions: size of the discrete action space; None for a native env with continuous
+            (Box) actions, whose shape and bounds are `action_shape`, `action_low`, `action_high`
+            (a host env gives 0 instead, see `HostEnv.action_space`).
         n_states: size of the discrete observation space, or None for Box observations.
         obs_shape: shape of one observation; () for discrete observations.
         max_steps: the time limit in steps, or None when episodes are never truncated.
         reward_threshold: Gymnasium's registered "solved" return, or None.
         kwargs: the keyword arguments the env was made with (for `gymnasium.make(id, **kwargs)`).
+        obs_low, obs_high: per-dimension bounds of Box observations (Gymnasium's
+            `observation_space.low` / `.high`, `inf` where unbounded), or None.
+        action_shape: shape of one continuous action; () for discrete actions.
+        action_low, action_high: per-dimension bounds of continuous actions, or None.
     """
 
     id: str
-    n_actions: int
+    n_actions: int | None
     n_states: int | None = None
     obs_shape: tuple[int, ...] = ()
     max_steps: int | None = None
     reward_threshold: float | None = None
     kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    obs_low: tuple[float, ...] | None = None
+    obs_high: tuple[float, ...] | None = None
+    action_shape: tuple[int, ...] = ()
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
 
     @property
     def is_tabular(self) -> bool:
         """True when observations are discrete state indices (a Q-table fits)."""
         return self.n_states is not None
+
+    @property
+    def has_discrete_actions(self) -> bool:
+        """True when actions are indices 0..n_actions-1."""
+        return bool(self.n_actions)
 
 
 @struct.dataclass
@@ -203,65 +219,52 @@ def table_from_gymnasium_P(P: dict, initial: np.ndarray, success=None) -> Transi
     )
 
 
-class TabularEnv:
-    """A functional env stepped by its transition table, with auto-reset and a time limit.
+class NativeEnv:
+    """A functional env with auto-reset and a time limit: the protocol the training loop runs.
 
-    Subclasses build the table (`build_table`) and may add state (Taxi's fickle passenger) by
-    overriding `reset_env` / `step_env`. The number of uniforms one step consumes is `noise_size`;
-    `step_with_noise` takes them explicitly, so a training loop can draw a whole chunk's random
-    numbers at once and parity tests can replay the exact numbers Gymnasium drew.
+    Subclasses give `default_params` (a pytree with an int32 `max_steps`), `reset_env`,
+    `step_env` and `observe`; this class adds the rest. The number of uniforms one step consumes
+    is `noise_size`; `step_with_noise` takes them explicitly, so a training loop can draw a whole
+    chunk's random numbers at once and parity tests can replay the exact numbers Gymnasium drew.
     """
 
     spec: EnvSpec
-    # uniforms per step: [0] the transition outcome, [1] the reset state on auto-reset.
-    noise_size: int = 2
+    noise_size: int = 1
     # rewards that count as a penalty in the metrics (Taxi's illegal pickup/drop-off, the cliff).
     penalty_rewards: tuple[float, ...] = ()
-    # False when the dynamics hold more than the table (Taxi's fickle passenger): value iteration
-    # on `transition_table` is then only an approximation of the env.
-    table_is_exact: bool = True
 
-    def __init__(self, spec: EnvSpec, table: TransitionTable):
-        self.spec = spec
-        self._table = table
-
-    # -- params ------------------------------------------------------------------------------
     @property
-    def default_params(self) -> TabularParams:
-        """The params the env was made with: its table and `spec.max_steps`."""
-        return tabular_params(self._table, self.spec.max_steps)
-
-    def transition_table(self, params: TabularParams | None = None) -> TransitionTable:
-        """The MDP as arrays (`P[s, a, k]`, ...), equal to Gymnasium's `env.unwrapped.P`."""
-        return (self.default_params if params is None else params).table
+    def default_params(self):
+        """The params the env was made with (a vmappable pytree)."""
+        raise NotImplementedError
 
     # -- the functional API ------------------------------------------------------------------
-    def reset(self, key: jax.Array, params: TabularParams | None = None):
-        """Start an episode: `(obs, state)`; obs is the int32 state index."""
+    def reset(self, key: jax.Array, params=None):
+        """Start an episode: `(obs, state)`."""
         params = self.default_params if params is None else params
         noise = jax.random.uniform(key, (self.noise_size,))
         return self.reset_with_noise(noise, params)
 
-    def step(self, key: jax.Array, state, action, params: TabularParams | None = None):
+    def step(self, key: jax.Array, state, action, params=None):
         """One step with auto-reset: `(obs, state, reward, terminated, truncated, info)`."""
         params = self.default_params if params is None else params
         noise = jax.random.uniform(key, (self.noise_size,))
         return self.step_with_noise(noise, state, action, params)
 
-    def reset_with_noise(self, noise: jax.Array, params: TabularParams):
+    def reset_with_noise(self, noise: jax.Array, params):
         """`reset` with its uniforms given: noise [noise_size] in [0, 1)."""
         state = self.reset_env(noise, params)
-        return state.state, state
+        return self.observe(state), state
 
-    def step_with_noise(self, noise: jax.Array, state, action, params: TabularParams):
+    def step_with_noise(self, noise: jax.Array, state, action, params):
         """`step` with its uniforms given: noise [noise_size] in [0, 1).
 
         The info dict holds `final_observation` (the observation the action led to, before any
-        reset), `penalty` (bool) and whatever the env adds in `info_for`.
+        reset), `penalty` (bool), `success` (bool) and whatever the env adds in `info_for`.
         """
         return self.step_with_reset(noise, state, action, params, self.reset_env(noise, params))
 
-    def step_with_reset(self, noise: jax.Array, state, action, params: TabularParams, reset_state):
+    def step_with_reset(self, noise: jax.Array, state, action, params, reset_state):
         """`step_with_noise` with the next episode's start state given.
 
         A training loop draws the start states of a whole block of steps at once
@@ -274,14 +277,71 @@ class TabularEnv:
         next_state = next_state.replace(time=time)
         new_state = jax.tree.map(lambda r, n: jnp.where(done, r, n), reset_state, next_state)
         info = {
-            "final_observation": next_state.state,
+            "final_observation": self.observe(next_state),
             "penalty": self.is_penalty(reward),
             "success": success,
         }
         info.update(self.info_for(new_state))
-        return new_state.state, new_state, reward, terminated, truncated, info
+        return self.observe(new_state), new_state, reward, terminated, truncated, info
 
-    # -- overridable pieces ------------------------------------------------------------------
+    # -- the pieces an env gives -------------------------------------------------------------
+    def reset_env(self, noise: jax.Array, params):
+        """A start state (with `time == 0`) drawn from the uniforms `noise` [noise_size]."""
+        raise NotImplementedError
+
+    def step_env(self, noise: jax.Array, state, action, params):
+        """The dynamics without reset or time limit: `(state, reward, terminated, success)`."""
+        raise NotImplementedError
+
+    def observe(self, state):
+        """The observation of `state`."""
+        raise NotImplementedError
+
+    def is_penalty(self, reward: jax.Array) -> jax.Array:
+        """Whether `reward` is one of this env's penalty rewards."""
+        penalty = jnp.bool_(False)
+        for value in self.penalty_rewards:
+            penalty = penalty | (reward == value)
+        return penalty
+
+    def info_for(self, state) -> dict:
+        """Extra info for the observation in `state` (Taxi's `action_mask`)."""
+        return {}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.spec.id!r})"
+
+
+class TabularEnv(NativeEnv):
+    """A functional env stepped by its transition table, with auto-reset and a time limit.
+
+    Subclasses build the table (`build_table`) and may add state (Taxi's fickle passenger) by
+    overriding `reset_env` / `step_env`.
+    """
+
+    # uniforms per step: [0] the transition outcome, [1] the reset state on auto-reset.
+    noise_size: int = 2
+    # False when the dynamics hold more than the table (Taxi's fickle passenger): value iteration
+    # on `transition_table` is then only an approximation of the env.
+    table_is_exact: bool = True
+
+    def __init__(self, spec: EnvSpec, table: TransitionTable):
+        self.spec = spec
+        self._table = table
+
+    @property
+    def default_params(self) -> TabularParams:
+        """The params the env was made with: its table and `spec.max_steps`."""
+        return tabular_params(self._table, self.spec.max_steps)
+
+    def transition_table(self, params: TabularParams | None = None) -> TransitionTable:
+        """The MDP as arrays (`P[s, a, k]`, ...), equal to Gymnasium's `env.unwrapped.P`."""
+        return (self.default_params if params is None else params).table
+
+    def observe(self, state: TabularState) -> jax.Array:
+        """The int32 state index."""
+        return state.state
+
     def reset_env(self, noise: jax.Array, params: TabularParams) -> TabularState:
         """Draw a start state from `table.initial` with `noise[-1]` (the reset uniform)."""
         start = categorical_sample(params.initial_cdf, noise[-1])
@@ -297,16 +357,12 @@ class TabularEnv:
         next_state, reward, terminated, success = params.outcomes[s, action, k]
         return (state.replace(state=next_state.astype(jnp.int32)), reward, terminated > 0, success > 0)
 
-    def is_penalty(self, reward: jax.Array) -> jax.Array:
-        """Whether `reward` is one of this env's penalty rewards."""
-        penalty = jnp.bool_(False)
-        for value in self.penalty_rewards:
-            penalty = penalty | (reward == value)
-        return penalty
 
-    def info_for(self, state) -> dict:
-        """Extra info for the observation in `state` (Taxi's `action_mask`)."""
-        return {}
+def time_limit(max_steps: int | None) -> jax.Array:
+    """`max_steps` as the int32 params field (None: `NO_TIME_LIMIT`)."""
+    return jnp.asarray(NO_TIME_LIMIT if max_steps is None else max_steps, jnp.int32)
 
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.spec.id!r})"
+
+def uniform_between(noise: jax.Array, low, high) -> jax.Array:
+    """`low + (high - low) * noise`: numpy's `Generator.uniform(low, high)` on the same uniforms."""
+    return low + (high - low) * noise

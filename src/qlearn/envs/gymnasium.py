@@ -2,9 +2,11 @@
 
 - `HostEnv` wraps any `gymnasium.Env` for host-side loops (Blackjack, CartPole, ...), with an
   `EnvSpec` read off its spaces.
-- `to_gymnasium(env)` turns a native env into a real `gymnasium.Env`: the compiled native step runs
-  on the host, the auto-reset is hidden (Gymnasium's single-env semantics) and rendering is done by
-  Gymnasium's own env class of the same id.
+- `to_gymnasium(env)` turns a native tabular env into a real `gymnasium.Env`: the compiled native
+  step runs on the host, the auto-reset is hidden (Gymnasium's single-env semantics) and rendering
+  is done by Gymnasium's own env class of the same id. A classic-control env (CartPole, ...) is
+  given back as Gymnasium's own env of the same id and kwargs, which the parity tests show it
+  equals step for step.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from qlearn.envs.core import EnvSpec, TabularEnv
+from qlearn.envs.core import EnvSpec, NativeEnv, TabularEnv
 from qlearn.errors import QlearnError
 
 
@@ -118,7 +120,9 @@ class NativeGymnasiumEnv(gymnasium.Env):
     def __init__(self, env: TabularEnv, params=None, render_mode: str | None = None, seed: int | None = None):
         if not isinstance(env, TabularEnv):
             hint = " it already is one: use its .env" if isinstance(env, HostEnv) else ""
-            raise QlearnError(f"to_gymnasium got {type(env).__name__}; it takes a native env such as make('Taxi-v4'){hint}.")
+            if isinstance(env, NativeEnv):
+                hint = " (a wrapped env has no Gymnasium twin: wrap Gymnasium's own env with gymnasium.wrappers instead)"
+            raise QlearnError(f"to_gymnasium got {env!r}; it takes a native env such as make('Taxi-v4') or make('CartPole-v1'){hint}.")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise QlearnError(f"render_mode={render_mode!r} is not supported; use None, 'ansi' or 'rgb_array'.")
         self.native = env
@@ -198,18 +202,37 @@ class NativeGymnasiumEnv(gymnasium.Env):
             self._renderer = None
 
 
-def to_gymnasium(env: TabularEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
-    """A native env as a `gymnasium.Env` with Discrete spaces and Gymnasium's single-env semantics.
+def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
+    """A native env as a `gymnasium.Env` with Gymnasium's single-env semantics.
 
     Args:
-        env: a native env (`make("Taxi-v4")`).
+        env: a native env (`make("Taxi-v4")`, `make("CartPole-v1")`).
         params: env params to run with (default `env.default_params`). Rendering always draws with
             Gymnasium's env for `env.spec.id` and `env.spec.kwargs`, whatever the params.
-        render_mode: None, "ansi" or "rgb_array".
+        render_mode: None, "ansi" or "rgb_array" for tabular envs; Gymnasium's render modes for
+            classic-control envs.
         seed: seeds the env's generator, as a first `reset(seed=seed)` would.
 
-    The time limit is part of the env (truncated is set by the native step), so no TimeLimit wrapper
-    is needed. Calling `step` after an episode ended, without `reset`, raises `ResetNeeded`: the
-    native step has already started the next episode.
+    Tabular envs run their compiled native step with Discrete spaces; the time limit is part of the
+    env (truncated is set by the native step), so no TimeLimit wrapper is needed. Calling `step`
+    after an episode ended, without `reset`, raises `ResetNeeded`: the native step has already
+    started the next episode. Classic-control envs come back as `gymnasium.make(env.spec.id,
+    **env.spec.kwargs)`, which has the same dynamics but cannot take other params.
     """
+    if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
+        if params is not None:
+            raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "
+                              "leave params out, or set the constants on the returned env's .unwrapped.")
+        render = {} if render_mode is None else {"render_mode": render_mode}
+        gym_env = gymnasium.make(env.spec.id, **render, **env.spec.kwargs)
+        if seed is not None:
+            gym_env.unwrapped.np_random = seeding.np_random(seed)[0]
+        return gym_env
     return NativeGymnasiumEnv(env, params=params, render_mode=render_mode, seed=seed)
+
+
+def _is_plain_native(env: NativeEnv) -> bool:
+    """Whether `env` is a registered native env class itself (not a wrapper around one)."""
+    from qlearn.envs.registry import NATIVE  # registry imports this module
+
+    return any(type(env) is native.constructor for native in NATIVE.values())

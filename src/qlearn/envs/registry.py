@@ -15,10 +15,14 @@ from typing import Any, Callable, NamedTuple
 
 import gymnasium
 
+from qlearn.envs.acrobot import Acrobot
+from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
-from qlearn.envs.core import TabularEnv
+from qlearn.envs.core import NativeEnv
 from qlearn.envs.frozen_lake import FrozenLake
 from qlearn.envs.gymnasium import HostEnv
+from qlearn.envs.mountain_car import MountainCar
+from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.taxi import Taxi
 from qlearn.errors import QlearnError
 
@@ -26,19 +30,24 @@ logger = logging.getLogger("qlearn")
 
 
 class _Native(NamedTuple):
-    constructor: Callable[..., TabularEnv]
+    constructor: Callable[..., NativeEnv]
     kwargs: dict[str, Any]
     max_episode_steps: int | None
     reward_threshold: float | None
 
 
-# Gymnasium 1.x's registrations of the toy-text envs (gymnasium/envs/__init__.py).
+# Gymnasium 1.x's registrations of the toy-text and classic-control envs (gymnasium/envs/__init__.py).
 NATIVE = {
     "Taxi-v4": _Native(Taxi, {}, 200, 8.0),
     "FrozenLake-v1": _Native(FrozenLake, {"map_name": "4x4"}, 100, 0.70),
     "FrozenLake8x8-v1": _Native(FrozenLake, {"map_name": "8x8"}, 200, 0.85),
     "CliffWalking-v1": _Native(CliffWalking, {}, None, None),
     "CliffWalkingSlippery-v1": _Native(CliffWalking, {"is_slippery": True}, None, None),
+    "CartPole-v1": _Native(CartPole, {}, 500, 475.0),
+    "CartPole-v0": _Native(CartPole, {}, 200, 195.0),
+    "MountainCar-v0": _Native(MountainCar, {}, 200, -110.0),
+    "Acrobot-v1": _Native(Acrobot, {}, 500, -100.0),
+    "Pendulum-v1": _Native(Pendulum, {}, 200, None),
 }
 # Ids from older Gymnasium / Gym releases (and the book) and the id that replaced each.
 ALIASES = {
@@ -59,14 +68,14 @@ def is_native(env) -> bool:
     """Whether `env` (an env object or an id, aliases included) runs natively."""
     if isinstance(env, str):
         return env in NATIVE or env in ALIASES
-    return isinstance(env, TabularEnv)
+    return isinstance(env, NativeEnv)
 
 
 def _allowed_kwargs(constructor) -> list[str]:
     return [name for name in inspect.signature(constructor).parameters if not name.startswith("_")]
 
 
-def _make_native(env_id: str, kwargs: dict) -> TabularEnv:
+def _make_native(env_id: str, kwargs: dict) -> NativeEnv:
     native = NATIVE[env_id]
     allowed = _allowed_kwargs(native.constructor)
     unknown = sorted(set(kwargs) - set(allowed))
@@ -90,7 +99,7 @@ def _unknown_id(env_id: str) -> QlearnError:
 
 
 def make(env_id_or_env, **kwargs):
-    """A native env for the toy-text ids (and their old aliases), else a `HostEnv`.
+    """A native env for the toy-text and classic-control ids (and old aliases), else a `HostEnv`.
 
     Args:
         env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), an old id (`"Taxi-v3"`, which
@@ -99,7 +108,7 @@ def make(env_id_or_env, **kwargs):
             for host envs they go to `gymnasium.make`.
     """
     env = env_id_or_env
-    if isinstance(env, (TabularEnv, HostEnv, gymnasium.Env)):
+    if isinstance(env, (NativeEnv, HostEnv, gymnasium.Env)):
         if kwargs:
             raise QlearnError(f"make got an env object and the options {sorted(kwargs)}; options only go with an id such as make('Taxi-v4', is_rainy=True).")
         return HostEnv(env) if isinstance(env, gymnasium.Env) else env
