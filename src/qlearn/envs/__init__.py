@@ -10,6 +10,8 @@ from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.registry import make, native_ids
 from qlearn.envs.taxi import Taxi
+from qlearn.envs import wrappers  # noqa: E402 (after the envs it wraps)
+from qlearn.envs.wrappers import discrete_actions, discretize, normalize_observation, observation_stats
 
 __all__ = [
     "Acrobot",
@@ -24,8 +26,13 @@ __all__ = [
     "TabularEnv",
     "Taxi",
     "TransitionTable",
+    "discrete_actions",
+    "discretize",
     "generate_random_map",
     "make",
     "native_ids",
+    "normalize_observation",
+    "observation_stats",
     "to_gymnasium",
+    "wrappers",
 ]

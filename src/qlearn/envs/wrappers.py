@@ -1,0 +1,253 @@
+"""Pure functional wrappers: envs around envs, with the same protocol and the same state.
+
+- `discretize(env, bins)`: a Box observation becomes one state index, so the tabular agents
+  (Q-learning, SARSA, ...) train on CartPole unchanged.
+- `discrete_actions(env, n)`: a continuous action space becomes `n` evenly spaced levels
+  (Pendulum's torque), so a Q-table or Q-network can choose among them.
+- `normalize_observation(env, mean, std)`: observations shifted and scaled by fixed statistics,
+  given or estimated with `observation_stats`.
+
+A wrapper changes the spec and one method (`observe` or `step_env`) and hands everything else to
+the env inside; its state is that env's state, so it is as jit-able and vmappable as the env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qlearn.envs.core import EnvSpec, NativeEnv
+from qlearn.errors import QlearnError
+
+
+class Wrapper(NativeEnv):
+    """An env that hands reset, dynamics, observation and info to `env`; subclasses override one."""
+
+    def __init__(self, env: NativeEnv, spec: EnvSpec):
+        self.env = env
+        self.spec = spec
+        self.noise_size = env.noise_size
+        self.penalty_rewards = env.penalty_rewards
+
+    @property
+    def default_params(self):
+        """The wrapped env's params."""
+        return self.env.default_params
+
+    def reset_env(self, noise: jax.Array, params):
+        """The wrapped env's start state."""
+        return self.env.reset_env(noise, params)
+
+    def step_env(self, noise: jax.Array, state, action, params):
+        """The wrapped env's dynamics."""
+        return self.env.step_env(noise, state, action, params)
+
+    def observe(self, state):
+        """The wrapped env's observation."""
+        return self.env.observe(state)
+
+    def is_penalty(self, reward: jax.Array) -> jax.Array:
+        """The wrapped env's penalty rule."""
+        return self.env.is_penalty(reward)
+
+    def info_for(self, state) -> dict:
+        """The wrapped env's extra info."""
+        return self.env.info_for(state)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.env!r})"
+
+
+def _check_native(env, name: str) -> None:
+    """A QlearnError unless `env` is a native env (or a wrapper of one)."""
+    if not isinstance(env, NativeEnv):
+        raise QlearnError(f"{name} got {env!r}; it wraps a native env such as qlearn.make('CartPole-v1') "
+                          "(a Gymnasium env needs gymnasium.wrappers instead).")
+
+
+def _box_dims(env: NativeEnv, name: str) -> int:
+    """The length of `env`'s 1-D Box observation, else a QlearnError."""
+    _check_native(env, name)
+    spec = env.spec
+    if spec.is_tabular or len(spec.obs_shape) != 1:
+        shape = "discrete states" if spec.is_tabular else f"observations of shape {spec.obs_shape}"
+        raise QlearnError(f"{name}({spec.id}) needs 1-D Box observations, but the env has {shape}; "
+                          "use it on CartPole, MountainCar, Acrobot or Pendulum.")
+    return spec.obs_shape[0]
+
+
+def _per_dim(name: str, value, dims: int, default) -> np.ndarray:
+    """`value` (a number, or a list with None for "the default") as a float64 [dims] array."""
+    default = np.full(dims, np.nan) if default is None else np.asarray(default, np.float64)
+    if value is None:
+        return default.copy()
+    values = [value] * dims if isinstance(value, numbers.Real) else list(value)
+    if len(values) != dims or any(v is not None and not isinstance(v, numbers.Real) for v in values):
+        raise QlearnError(f"{name}={value!r} is not allowed; give a number or {dims} numbers (None keeps the "
+                          "observation space's bound).")
+    return np.asarray([default[i] if v is None else float(v) for i, v in enumerate(values)])
+
+
+class Discretize(Wrapper):
+    """Box observations as one int32 state index (see `discretize`).
+
+    Attributes:
+        bins: [d] int64 bins per dimension; low, high: [d] float64 bounds of the bins.
+    """
+
+    def __init__(self, env: NativeEnv, bins, low=None, high=None):
+        dims = _box_dims(env, "discretize")
+        bins_list = [bins] * dims if isinstance(bins, numbers.Integral) else list(bins)
+        if len(bins_list) != dims or any(isinstance(b, bool) or not isinstance(b, numbers.Integral) or b < 1
+                                         for b in bins_list):
+            raise QlearnError(f"bins={bins!r} is not allowed for {env.spec.id}'s {dims} observation dimensions; "
+                              f"give a positive int or {dims} of them, e.g. bins={[6] * dims}.")
+        self.bins = np.asarray(bins_list, np.int64)
+        self.low = _per_dim("low", low, dims, env.spec.obs_low)
+        self.high = _per_dim("high", high, dims, env.spec.obs_high)
+        unbounded = [i for i in range(dims) if not (np.isfinite(self.low[i]) and np.isfinite(self.high[i]))]
+        if unbounded:
+            raise QlearnError(
+                f"discretize({env.spec.id}) needs finite bounds, but dimension(s) {unbounded} are unbounded; "
+                f"give low= and high= (a list with None keeps a finite bound), e.g. for CartPole "
+                "low=[-2.4, -3.0, -0.21, -3.5], high=[2.4, 3.0, 0.21, 3.5].")
+        if not (self.low < self.high).all():
+            raise QlearnError(f"discretize({env.spec.id}) got low={self.low.tolist()} and high={self.high.tolist()}; "
+                              "each low must be below its high.")
+        n_states = int(np.prod(self.bins))
+        spec = dataclasses.replace(env.spec, n_states=n_states, obs_shape=(), obs_low=None, obs_high=None)
+        super().__init__(env, spec)
+        # Row-major strides, as np.ravel_multi_index: the last dimension varies fastest.
+        self._strides = np.concatenate([np.cumprod(self.bins[::-1])[::-1][1:], [1]]).astype(np.int32)
+
+    def bin_indices(self, obs: jax.Array) -> jax.Array:
+        """int32 [d] bin of each dimension of `obs` [d]; values outside [low, high] go to the end bins."""
+        scaled = (obs - self.low.astype(np.float32)) / (self.high - self.low).astype(np.float32)
+        index = jnp.floor(scaled * self.bins.astype(np.float32)).astype(jnp.int32)
+        return jnp.clip(index, 0, self.bins.astype(np.int32) - 1)
+
+    def observe(self, state) -> jax.Array:
+        """int32 scalar state index in [0, prod(bins)) of the wrapped env's observation."""
+        return jnp.sum(self.bin_indices(self.env.observe(state)) * self._strides).astype(jnp.int32)
+
+
+def discretize(env: NativeEnv, bins, low=None, high=None) -> Discretize:
+    """`env` with each Box observation mapped to one state index, for tabular agents.
+
+    Every dimension is cut into `bins` equal bins between `low` and `high`; values outside go to
+    the first or last bin. The index is row-major (`np.ravel_multi_index(bin_indices, bins)`), and
+    `spec.n_states == prod(bins)`, `spec.obs_shape == ()`.
+
+    Args:
+        env: a native env with 1-D Box observations (`make("CartPole-v1")`).
+        bins: bins per dimension: an int for all, or one int per dimension (1 ignores a dimension).
+        low, high: the bounds of the bins: a number, or one per dimension; None (or a None entry)
+            takes the observation space's bound, which must then be finite (CartPole's velocities
+            are not: give them).
+    """
+    return Discretize(env, bins, low, high)
+
+
+class DiscreteActions(Wrapper):
+    """A continuous-action env driven by action indices (see `discrete_actions`).
+
+    Attributes:
+        levels: [n, *action_shape] float32, the action each index stands for.
+    """
+
+    def __init__(self, env: NativeEnv, n: int):
+        _check_native(env, "discrete_actions")
+        spec = env.spec
+        if spec.n_actions is not None or not spec.action_shape:
+            raise QlearnError(f"discrete_actions got {env!r}, whose actions are already discrete; it takes an env "
+                              "with continuous actions such as qlearn.make('Pendulum-v1').")
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 2:
+            raise QlearnError(f"n={n!r} is not allowed; give at least 2 action levels, e.g. n=5.")
+        self.levels = np.linspace(spec.action_low, spec.action_high, int(n)).reshape(int(n), *spec.action_shape)
+        self.levels = self.levels.astype(np.float32)
+        super().__init__(env, dataclasses.replace(spec, n_actions=int(n), action_shape=(), action_low=None,
+                                                  action_high=None))
+
+    def step_env(self, noise: jax.Array, state, action, params):
+        """The wrapped env's step on the action level `levels[action]`."""
+        return self.env.step_env(noise, state, jnp.asarray(self.levels)[action], params)
+
+
+def discrete_actions(env: NativeEnv, n: int = 5) -> DiscreteActions:
+    """`env` with `n` evenly spaced actions from `spec.action_low` to `spec.action_high`.
+
+    Index i stands for `np.linspace(low, high, n)[i]` (Pendulum, n=5: torques -2, -1, 0, 1, 2),
+    and `spec.n_actions == n`.
+    """
+    return DiscreteActions(env, n)
+
+
+class NormalizeObservation(Wrapper):
+    """Observations `(obs - mean) / std` with fixed statistics (see `normalize_observation`).
+
+    Attributes:
+        mean, std: float32 arrays of the observation's shape.
+    """
+
+    def __init__(self, env: NativeEnv, mean, std):
+        dims = _box_dims(env, "normalize_observation")
+        self.mean = _per_dim("mean", mean, dims, None).astype(np.float32)
+        self.std = _per_dim("std", std, dims, None).astype(np.float32)
+        if not (np.isfinite(self.mean).all() and np.isfinite(self.std).all() and (self.std > 0).all()):
+            raise QlearnError(f"normalize_observation got mean={mean!r} and std={std!r}; give {dims} finite means "
+                              "and positive stds, or estimate them with wrappers.observation_stats(env, key).")
+        low, high = (None if b is None else tuple(((np.asarray(b) - self.mean) / self.std).tolist())
+                     for b in (env.spec.obs_low, env.spec.obs_high))
+        super().__init__(env, dataclasses.replace(env.spec, obs_low=low, obs_high=high))
+
+    def observe(self, state) -> jax.Array:
+        """float32 [d]: the wrapped env's observation, standardized."""
+        return ((self.env.observe(state) - self.mean) / self.std).astype(jnp.float32)
+
+
+def normalize_observation(env: NativeEnv, mean, std) -> NormalizeObservation:
+    """`env` with observations `(obs - mean) / std`.
+
+    Args:
+        env: a native env with 1-D Box observations.
+        mean, std: [d] (or a number for all dimensions); std > 0. `observation_stats` estimates
+            them from random play.
+    """
+    return NormalizeObservation(env, mean, std)
+
+
+def observation_stats(env: NativeEnv, key: jax.Array, steps: int = 10_000, params=None):
+    """Mean and std ([d] float32 numpy arrays) of the observations of `steps` uniformly random steps.
+
+    Episodes reset themselves; a dimension that never varies gets std 1, so dividing by it is safe.
+    """
+    spec = env.spec
+    params = env.default_params if params is None else params
+    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 2:
+        raise QlearnError(f"steps={steps!r} is not allowed; give at least 2 steps, e.g. steps=10_000.")
+
+    def random_action(key):
+        if spec.n_actions:
+            return jax.random.randint(key, (), 0, spec.n_actions)
+        return jax.random.uniform(key, spec.action_shape, minval=jnp.asarray(spec.action_low),
+                                  maxval=jnp.asarray(spec.action_high))
+
+    @jax.jit
+    def play(key):
+        reset_key, key = jax.random.split(key)
+        obs, state = env.reset(reset_key, params)
+
+        def body(state, key):
+            action_key, step_key = jax.random.split(key)
+            obs, state, *_ = env.step(step_key, state, random_action(action_key), params)
+            return state, obs
+
+        return jnp.concatenate([obs[None], jax.lax.scan(body, state, jax.random.split(key, steps - 1))[1]])
+
+    observations = np.asarray(play(key), np.float64)
+    std = observations.std(axis=0)
+    return observations.mean(axis=0).astype(np.float32), np.where(std > 0, std, 1.0).astype(np.float32)
