@@ -134,6 +134,9 @@ class Discretize(Wrapper):
         """int32 scalar state index in [0, prod(bins)) of the wrapped env's observation."""
         return jnp.sum(self.bin_indices(self.env.observe(state)) * self._strides).astype(jnp.int32)
 
+    def wrapper_config(self) -> dict:
+        return {"kind": "discretize", "bins": self.bins.tolist(), "low": self.low.tolist(), "high": self.high.tolist()}
+
 
 def discretize(env: NativeEnv, bins, low=None, high=None) -> Discretize:
     """`env` with each Box observation mapped to one state index, for tabular agents.
@@ -176,6 +179,9 @@ class DiscreteActions(Wrapper):
         """The wrapped env's step on the action level `levels[action]`."""
         return self.env.step_env(noise, state, jnp.asarray(self.levels)[action], params)
 
+    def wrapper_config(self) -> dict:
+        return {"kind": "discrete_actions", "n": int(self.levels.shape[0])}
+
 
 def discrete_actions(env: NativeEnv, n: int = 5) -> DiscreteActions:
     """`env` with `n` evenly spaced actions from `spec.action_low` to `spec.action_high`.
@@ -207,6 +213,9 @@ class NormalizeObservation(Wrapper):
     def observe(self, state) -> jax.Array:
         """float32 [d]: the wrapped env's observation, standardized."""
         return ((self.env.observe(state) - self.mean) / self.std).astype(jnp.float32)
+
+    def wrapper_config(self) -> dict:
+        return {"kind": "normalize_observation", "mean": self.mean.tolist(), "std": self.std.tolist()}
 
 
 def normalize_observation(env: NativeEnv, mean, std) -> NormalizeObservation:
@@ -251,3 +260,24 @@ def observation_stats(env: NativeEnv, key: jax.Array, steps: int = 10_000, param
     observations = np.asarray(play(key), np.float64)
     std = observations.std(axis=0)
     return observations.mean(axis=0).astype(np.float32), np.where(std > 0, std, 1.0).astype(np.float32)
+
+
+# Bin bounds for the unbounded dimensions of the classic-control observations (the command line's
+# `--discretize` uses them; the API asks for them): CartPole's cart and pole velocities rarely
+# leave these ranges while the pole is up.
+SUGGESTED_BOUNDS = {
+    "CartPole-v1": ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]),
+}
+WRAPPERS = {"discretize": discretize, "discrete_actions": discrete_actions,
+            "normalize_observation": normalize_observation}
+
+
+def from_config(env: NativeEnv, config: dict):
+    """`env` wrapped as a wrapper's `wrapper_config()` (a run's record) describes."""
+    options = dict(config)
+    kind = options.pop("kind", None)
+    if kind not in WRAPPERS:
+        raise QlearnError(f"Unknown wrapper {kind!r}; known wrappers are {', '.join(WRAPPERS)}.")
+    if kind == "discretize" and options.get("low") is None and env.spec.id in SUGGESTED_BOUNDS:
+        options["low"], options["high"] = SUGGESTED_BOUNDS[env.spec.id]
+    return WRAPPERS[kind](env, **options)
