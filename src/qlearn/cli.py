@@ -240,10 +240,24 @@ def _summary(config, points, result, run_dir: Path, eval_episodes: int, started:
         "compile_seconds": result.compile_seconds, "train_seconds": result.train_seconds,
         "steps_per_second": result.env_steps / max(result.train_seconds, 1e-9),
         "wall_seconds": time.perf_counter() - started, "stopped_early": result.stopped_early,
-        "run_dir": str(run_dir), "eval": evaluation,
+        "run_dir": str(run_dir), "eval": evaluation, **_deep_summary(config, result),
         "optimal": None if optimum is None else {name: optimum[name] for name in
                                                  ("mean_return", "mean_length", "horizon_optimum")},
         "random": evaluation["random"],
+    }
+
+
+def _deep_summary(config, result) -> dict[str, Any]:
+    """A deep run's extras: its budget and preset, and what the evaluations during training found."""
+    if not config.is_deep:
+        return {}
+    best = result.best_return
+    return {
+        "steps": config.steps, "preset": config.preset,
+        "best_eval_return": None if best is None else best.astype(float).tolist(),
+        "solved_step": None if result.solved_step is None else result.solved_step.astype(int).tolist(),
+        "solved_seconds": None if result.solved_seconds is None else
+        [None if np.isnan(x) else float(x) for x in result.solved_seconds],
     }
 
 
@@ -493,15 +507,19 @@ def watch(
     lane: int = typer.Option(0, help="Which seed (lane) of the run plays."),
     seed: int = typer.Option(0, help="Random seed of the episodes."),
     delay: float = typer.Option(0.3, help="Seconds between frames in the terminal."),
-    max_steps: int = typer.Option(200, help="Stop an episode after this many steps."),
+    max_steps: Optional[int] = typer.Option(None, help="Stop an episode after this many steps [default: the "
+                                                       "env's time limit]."),
     gif: Optional[Path] = typer.Option(None, help="Write the episodes as an animated GIF here instead."),
+    mp4: Optional[Path] = typer.Option(None, help="Write the episodes as an MP4 video here instead "
+                                                  "(pip install 'qlearn[video]')."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
-    """Play the learned greedy policy on Gymnasium's own env, step by step."""
+    """Play the learned greedy policy on Gymnasium's own env, step by step (or record it)."""
     from qlearn.watch import play
 
-    summary = play(run, episodes=episodes, lane=lane, seed=seed, delay=0.0 if (as_json or gif) else delay,
-                   max_steps=max_steps, gif=gif, show=None if as_json else console.print)
+    quiet = as_json or gif is not None or mp4 is not None
+    summary = play(run, episodes=episodes, lane=lane, seed=seed, delay=0.0 if quiet else delay,
+                   max_steps=max_steps, gif=gif, mp4=mp4, show=None if as_json else console.print)
     if as_json:
         emit_json(summary)
 

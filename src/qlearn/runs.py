@@ -264,8 +264,16 @@ class LoadedRun:
     def chunk_log(self) -> list[dict[str, Any]]:
         return self.record.get("chunks", [])
 
-    def act(self, obs, lane: int = 0, seed: int | None = None) -> int:
-        """The greedy action of lane `lane` for a plain Gymnasium observation (ties at random)."""
+    def act(self, obs, lane: int = 0, seed: int | None = None):
+        """The greedy action of lane `lane` for a plain Gymnasium observation (ties at random),
+        as `gymnasium.make(env id)` takes it: through the run's wrappers both ways (a discretized
+        CartPole's state index from the raw observation; Pendulum's torque for an action index)."""
+        from qlearn.envs.wrappers import gymnasium_action, gymnasium_observation
+
+        action = self._act(np.asarray(gymnasium_observation(self.env, obs)), lane, seed)
+        return gymnasium_action(self.env, action)
+
+    def _act(self, obs, lane: int, seed: int | None) -> int:
         if self.params_file is not None and self.qtable is None:
             return self._network_action(obs, lane, seed)
         if self.qtable is None:  # the random agent has no table

@@ -1,4 +1,8 @@
-"""Play a saved run's greedy policy on Gymnasium's own environment (terminal or GIF)."""
+"""Play a saved run's greedy policy on Gymnasium's own environment (terminal, GIF or MP4).
+
+Frames come from Gymnasium's own renderer (`render_mode="rgb_array"`, headless through
+`SDL_VIDEODRIVER=dummy`); MP4 needs imageio's ffmpeg plugin (`pip install 'qlearn[video]'`).
+"""
 
 from __future__ import annotations
 
@@ -22,49 +26,86 @@ def gymnasium_env(loaded, render_mode: str):
                           "pip install 'gymnasium[toy-text]'.") from None
 
 
-def play(run, episodes: int = 1, lane: int = 0, seed: int = 0, delay: float = 0.3, max_steps: int = 200,
-         gif: Path | None = None, show: Callable[[str], Any] | None = print) -> dict[str, Any]:
-    """Play `episodes` greedy episodes of lane `lane`; print ANSI frames or write a GIF.
+def play(run, episodes: int = 1, lane: int = 0, seed: int = 0, delay: float = 0.3, max_steps: int | None = None,
+         gif: Path | None = None, show: Callable[[str], Any] | None = print, mp4: Path | None = None,
+         network=None) -> dict[str, Any]:
+    """Play `episodes` greedy episodes of lane `lane`; print ANSI frames, or write a GIF or an MP4.
 
-    Returns a summary: per-episode return and length, and the GIF path.
+    Args:
+        max_steps: cut an episode after this many steps (None: the env's own time limit, or 1000).
+        network: the run's network when it was the user's own (see `qlearn.load`).
+
+    Returns a summary: per-episode return and length, and the GIF / MP4 path.
     """
     from qlearn.runs import load
 
-    loaded = load(run)
+    if gif is not None and mp4 is not None:
+        raise QlearnError("Give --gif or --mp4, not both.")
+    if mp4 is not None:
+        _check_ffmpeg()
+    loaded = load(run, network=network)
+    if max_steps is None:
+        max_steps = loaded.env.spec.max_steps or 1000
+    video = gif if gif is not None else mp4
     if not 0 <= lane < loaded.agent_states_count():
         raise QlearnError(f"--lane {lane} is out of range; this run has lanes 0 to {loaded.agent_states_count() - 1}.")
     if episodes < 1:
         raise QlearnError(f"--episodes must be at least 1, got {episodes}.")
-    if gif is not None:
+    if video is not None:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # headless pygame
-    env = gymnasium_env(loaded, "rgb_array" if gif is not None else "ansi")
+    env = gymnasium_env(loaded, "rgb_array" if video is not None else _text_mode(loaded))
     frames, results = [], []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         total, length, done = 0.0, 0, False
-        _show_frame(env, frames, show, gif, f"episode {episode + 1}, start")
+        _show_frame(env, frames, show, video, f"episode {episode + 1}, start", obs)
         while not done and length < max_steps:
             action = loaded.act(obs, lane=lane, seed=seed * 100_003 + length)
             obs, reward, terminated, truncated, _ = env.step(action)
             total, length, done = total + float(reward), length + 1, terminated or truncated
-            _show_frame(env, frames, show, gif, f"episode {episode + 1}, step {length}, reward {reward:+g}, return {total:+g}")
+            _show_frame(env, frames, show, video, f"episode {episode + 1}, step {length}, reward {reward:+g}, return {total:+g}", obs)
             if delay:
                 time.sleep(delay)
         results.append({"return": total, "length": length, "terminated": bool(terminated)})
     env.close()
-    if gif is not None:
-        import imageio.v2 as imageio
-
-        Path(gif).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimsave(gif, frames, duration=0.25, loop=0)
+    if video is not None:
+        _write_video(Path(video), frames, fps=env.metadata.get("render_fps") or 4, gif=gif is not None)
         if show:
-            show(f"Wrote {len(frames)} frames to {gif}")
-    return {"run_dir": str(run), "lane": lane, "episodes": results, "gif": None if gif is None else str(gif)}
+            show(f"Wrote {len(frames)} frames to {video}")
+    return {"run_dir": str(run), "lane": lane, "episodes": results, "gif": None if gif is None else str(gif),
+            "mp4": None if mp4 is None else str(mp4)}
 
 
-def _show_frame(env, frames: list, show, gif, caption: str) -> None:
-    frame = env.render()
-    if gif is not None:
-        frames.append(frame)
+def _text_mode(loaded) -> str | None:
+    """"ansi" for the toy-text envs that draw themselves as text; classic control only renders
+    pictures, so the terminal shows the observation per step instead (None: no rendering)."""
+    from qlearn.training import unwrap
+
+    return "ansi" if unwrap(loaded.env)[0].spec.is_tabular else None
+
+
+def _check_ffmpeg() -> None:
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        raise QlearnError("Writing MP4 needs imageio's ffmpeg plugin; pip install 'qlearn[video]' "
+                          "(imageio-ffmpeg), or write a --gif instead.") from None
+
+
+def _write_video(path: Path, frames: list, fps: float, gif: bool) -> None:
+    """The frames as an animated GIF (a frame every 1/fps s, looping) or an H.264 MP4."""
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if gif:
+        imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+
+
+def _show_frame(env, frames: list, show, video, caption: str, obs) -> None:
+    if video is not None:
+        frames.append(env.render())
     elif show is not None:
+        frame = env.render() if env.render_mode == "ansi" else f"observation {obs}"
         show(f"{frame}\n{caption}")

@@ -58,6 +58,15 @@ class Wrapper(NativeEnv):
         """The wrapped env's extra info."""
         return self.env.info_for(state)
 
+    def observation(self, obs):
+        """What this wrapper makes of the inner env's observation `obs` (a plain Gymnasium
+        observation too: `qlearn.load(run).act` feeds Gymnasium's env through it)."""
+        return obs
+
+    def action(self, action):
+        """The inner env's action for this wrapper's `action`."""
+        return action
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.env!r})"
 
@@ -132,7 +141,11 @@ class Discretize(Wrapper):
 
     def observe(self, state) -> jax.Array:
         """int32 scalar state index in [0, prod(bins)) of the wrapped env's observation."""
-        return jnp.sum(self.bin_indices(self.env.observe(state)) * self._strides).astype(jnp.int32)
+        return self.observation(self.env.observe(state))
+
+    def observation(self, obs):
+        """int32 state index of a [d] observation."""
+        return jnp.sum(self.bin_indices(jnp.asarray(obs, jnp.float32)) * self._strides).astype(jnp.int32)
 
     def wrapper_config(self) -> dict:
         return {"kind": "discretize", "bins": self.bins.tolist(), "low": self.low.tolist(), "high": self.high.tolist()}
@@ -179,6 +192,10 @@ class DiscreteActions(Wrapper):
         """The wrapped env's step on the action level `levels[action]`."""
         return self.env.step_env(noise, state, jnp.asarray(self.levels)[action], params)
 
+    def action(self, action):
+        """The action level of index `action`."""
+        return self.levels[action]
+
     def wrapper_config(self) -> dict:
         return {"kind": "discrete_actions", "n": int(self.levels.shape[0])}
 
@@ -212,7 +229,10 @@ class NormalizeObservation(Wrapper):
 
     def observe(self, state) -> jax.Array:
         """float32 [d]: the wrapped env's observation, standardized."""
-        return ((self.env.observe(state) - self.mean) / self.std).astype(jnp.float32)
+        return self.observation(self.env.observe(state))
+
+    def observation(self, obs):
+        return ((jnp.asarray(obs, jnp.float32) - self.mean) / self.std).astype(jnp.float32)
 
     def wrapper_config(self) -> dict:
         return {"kind": "normalize_observation", "mean": self.mean.tolist(), "std": self.std.tolist()}
@@ -281,3 +301,18 @@ def from_config(env: NativeEnv, config: dict):
     if kind == "discretize" and options.get("low") is None and env.spec.id in SUGGESTED_BOUNDS:
         options["low"], options["high"] = SUGGESTED_BOUNDS[env.spec.id]
     return WRAPPERS[kind](env, **options)
+
+
+def gymnasium_observation(env, obs):
+    """A plain Gymnasium observation of the innermost env as `env` (wrappers and all) observes it."""
+    if isinstance(env, Wrapper):
+        return env.observation(gymnasium_observation(env.env, obs))
+    return obs
+
+
+def gymnasium_action(env, action):
+    """`env`'s action (wrappers and all) as the innermost env, hence Gymnasium's, takes it."""
+    while isinstance(env, Wrapper):
+        action = env.action(action)
+        env = env.env
+    return action
