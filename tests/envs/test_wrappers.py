@@ -9,7 +9,7 @@ import pytest
 
 import qlearn
 from classic_parity import native_state, random_states
-from qlearn.envs import discrete_actions, discretize, make, normalize_observation, observation_stats, wrappers
+from qlearn.envs import discrete_actions, discretize, make, normalize_observation, observation_stats
 from qlearn.errors import QlearnError
 
 CARTPOLE_BOUNDS = {"low": [-2.4, -2.0, -0.21, -2.0], "high": [2.4, 2.0, 0.21, 2.0]}

@@ -66,12 +66,6 @@ class EnvSpec:
         """True when observations are discrete state indices (a Q-table fits)."""
         return self.n_states is not None
 
-    @property
-    def has_discrete_actions(self) -> bool:
-        """True when actions are indices 0..n_actions-1."""
-        return bool(self.n_actions)
-
-
 @struct.dataclass
 class TransitionTable:
     """A finite MDP in Gymnasium's `env.unwrapped.P` form, as dense arrays.
