@@ -41,12 +41,13 @@ def is_active(lane, episodes: int, steps: int | None):
 
 
 def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
-    """`iteration(lane, noise, reset_states, params) -> (lane, rows)`.
+    """`iteration(lane, noise, reset_states, update_noise, params) -> (lane, rows)`.
 
     `noise` [F, E, env.noise_size + 1] are the uniforms of the F env steps (the last one of each
     env step picks the epsilon-greedy action); `reset_states` [F, E] the start states an ending
-    episode moves to. `rows` [F, E, 7] are METRIC_COLUMNS and the finished flag, as in the
-    tabular step.
+    episode moves to; `update_noise` [G, agent.update_noise_size] the uniforms each gradient
+    step samples its batch with. `rows` [F, E, 7] are METRIC_COLUMNS and the finished flag, as
+    in the tabular step.
     """
     env_noise = env.noise_size
     n_envs = agent.num_envs
@@ -73,12 +74,11 @@ def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
                             episode_totals=totals * (1.0 - done.astype(jnp.float32))[:, None])
         return lane, rows
 
-    def iteration(lane, noise, reset_states, params):
+    def iteration(lane, noise, reset_states, update_noise, params):
         active = is_active(lane, episodes, steps)  # learns after the steps it was active for
         lane, rows = jax.lax.scan(lambda ln, xs: one_env_step(ln, *xs, params), lane, (noise, reset_states))
         agent_state = agent.update_target(lane.agent)
-        agent_state = jax.lax.fori_loop(0, agent.config.gradient_steps,
-                                        lambda _, s: agent.update(s, active), agent_state)
+        agent_state, _ = jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), agent_state, update_noise)
         return lane.replace(agent=agent_state), rows
 
     return iteration

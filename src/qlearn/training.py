@@ -362,15 +362,18 @@ def make_deep_block(env, agent, episodes: int, steps: int | None) -> Callable:
     shape = (n_iterations, agent.config.train_frequency, agent.num_envs)
     n_noise = env.noise_size + agent.noise_size
 
+    updates_shape = (n_iterations, agent.config.gradient_steps, agent.update_noise_size)
+
     def run_block(lane: Lane, params) -> Lane:
-        key, block_key = jax.random.split(jax.random.wrap_key_data(lane.key_data))
+        key, block_key, update_key = jax.random.split(jax.random.wrap_key_data(lane.key_data), 3)
         flat = jax.random.uniform(block_key, (n_noise, int(np.prod(shape)))).T  # step-minor, as below
         resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(flat)
         noise = flat.reshape(*shape, n_noise)
         resets = jax.tree.map(lambda x: x.reshape(*shape, *x.shape[1:]), resets)
+        update_noise = jax.random.uniform(update_key, updates_shape[::-1]).T  # step-minor likewise
         episodes_before = lane.episodes_done
         lane = lane.replace(key_data=jax.random.key_data(key))
-        lane, rows = jax.lax.scan(lambda ln, xs: iteration(ln, *xs, params), lane, (noise, resets))
+        lane, rows = jax.lax.scan(lambda ln, xs: iteration(ln, *xs, params), lane, (noise, resets, update_noise))
         return lane.replace(metrics=record_block(lane.metrics, episodes_before, rows.reshape(-1, rows.shape[-1])))
 
     return run_block

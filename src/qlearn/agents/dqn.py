@@ -297,10 +297,8 @@ class DQNAgent:
         """
         live = t.mask > 0
         if self.config.replay:
-            added = replay_lib.replay_add(state.buffer, t.obs, t.action, t.reward, t.next_obs, t.terminated,
-                                          t.truncated)
-            buffer = jax.tree.map(lambda new, old: jnp.where(live[0], new, old), added, state.buffer)
-            state = state.replace(buffer=buffer)
+            state = state.replace(buffer=replay_lib.replay_add(
+                state.buffer, t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, live=live[0]))
         done = (t.terminated | t.truncated) & live
         return state.replace(recent=t, step=state.step + jnp.sum(live).astype(jnp.int32),
                              episode=state.episode + jnp.sum(done).astype(jnp.int32))
@@ -309,10 +307,22 @@ class DQNAgent:
         """bool: whether gradient steps run now (an active lane past `learning_starts`)."""
         return active & (state.step >= self.config.learning_starts)
 
-    def update(self, state: DQNState, active) -> DQNState:
-        """One gradient step on a batch (replay) or the latest transitions, when `ready`."""
-        key, sample_key = jax.random.split(jax.random.wrap_key_data(state.key_data))
-        batch, index, weights = self._batch(state, sample_key)
+    @property
+    def update_noise_size(self) -> int:
+        """Uniforms one gradient step draws its batch with (none without replay)."""
+        return self.config.batch_size if self.config.replay else 0
+
+    def update(self, state: DQNState, active, u=None) -> DQNState:
+        """One gradient step on a batch (replay) or the latest transitions, when `ready`.
+
+        `u` [update_noise_size] are the uniforms that pick the batch; None draws them from the
+        state's own key (slower: random bits generated inside the step).
+        """
+        key = jax.random.wrap_key_data(state.key_data)
+        if u is None and self.update_noise_size:
+            key, sample_key = jax.random.split(key)
+            u = jax.random.uniform(sample_key, (self.update_noise_size,))
+        batch, index, weights = self._batch(state, u)
         target_params = state.target_params if self.config.target_update > 0 else state.params
 
         def loss_fn(params):
@@ -324,14 +334,17 @@ class DQNAgent:
 
         (loss, td_error), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
         updates, opt_state = self.optimizer().update(grads, state.opt_state, state.params)
-        learned = state.replace(params=optax.apply_updates(state.params, updates), opt_state=opt_state,
-                                updates=state.updates + 1, loss=loss)
-        if self.config.prioritized:
-            learned = learned.replace(buffer=replay_lib.replay_update_priorities(
-                state.buffer, index, td_error, self.config.per_alpha))
+        # Only what a gradient step changes is selected on `ready`, not the whole state, whose
+        # replay buffer would otherwise be copied at every step.
         ready = self.ready(state, active)
-        state = jax.tree.map(lambda new, old: jnp.where(ready, new, old), learned, state)
-        return state.replace(key_data=jax.random.key_data(key))
+        learned = {"params": optax.apply_updates(state.params, updates), "opt_state": opt_state,
+                   "updates": state.updates + 1, "loss": loss}
+        current = {name: getattr(state, name) for name in learned}
+        selected = jax.tree.map(lambda new, old: jnp.where(ready, new, old), learned, current)
+        if self.config.prioritized:
+            selected["buffer"] = replay_lib.replay_update_priorities(
+                state.buffer, index, td_error, self.config.per_alpha, ready=ready)
+        return state.replace(**selected, key_data=jax.random.key_data(key))
 
     def update_target(self, state: DQNState) -> DQNState:
         """Move the target network toward the online one once `target_update` env steps passed."""
@@ -343,13 +356,15 @@ class DQNAgent:
         return state.replace(target_params=td.hard_update(state.target_params, moved, due),
                              target_step=jnp.where(due, state.step, state.target_step))
 
-    def _batch(self, state: DQNState, key):
-        """(batch, index, weights) to learn from: sampled from the replay, or the latest [E]."""
+    def _batch(self, state: DQNState, u):
+        """(batch, index, weights) to learn from: sampled with uniforms `u` [B] from the replay,
+        or the latest [E] transitions."""
         gamma = state.gamma(state.step, state.episode)
         c = self.config
         if c.replay:
-            return replay_lib.replay_sample(state.buffer, key, c.batch_size, n_step=c.n_step, gamma=gamma,
-                                            prioritized=c.prioritized, alpha=c.per_alpha, beta=self._beta(state))
+            return replay_lib.replay_sample(state.buffer, None, c.batch_size, n_step=c.n_step, gamma=gamma,
+                                            prioritized=c.prioritized, alpha=c.per_alpha, beta=self._beta(state),
+                                            uniforms=u)
         t = state.recent
         discount = gamma * (1.0 - t.terminated.astype(jnp.float32))
         batch = replay_lib.NStepBatch(obs=t.obs, action=t.action, reward=t.reward, next_obs=t.next_obs,
@@ -368,5 +383,5 @@ class DQNAgent:
         del u
         batched = jax.tree.map(lambda x: jnp.asarray(x)[None], t)
         state = self.observe(state, batched)
-        state = self.update(state, t.mask > 0)
+        state = self.update(state, t.mask > 0)  # draws its batch from the state's key
         return self.update_target(state)

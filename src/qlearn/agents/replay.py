@@ -125,12 +125,19 @@ def replay_init(capacity: int, num_envs: int, obs_shape: tuple, obs_dtype=jnp.fl
     )
 
 
-def replay_add(buffer: ReplayBuffer, obs, action, reward, next_obs, terminated, truncated) -> ReplayBuffer:
-    """Write one row (each argument has a leading [E]) at `position`; it gets `max_priority`."""
+def replay_add(buffer: ReplayBuffer, obs, action, reward, next_obs, terminated, truncated,
+               live=True) -> ReplayBuffer:
+    """Write one row (each argument has a leading [E]) at `position`; it gets `max_priority`.
+
+    `live` (bool scalar, may be traced) False leaves the buffer as it was: the row is rewritten
+    with its old contents. Gating the one row, rather than selecting between two whole buffers,
+    keeps an idle lane's step as cheap as a live one's.
+    """
     row = buffer.position
+    live = jnp.asarray(live)
 
     def put(field, value):
-        return field.at[row].set(jnp.asarray(value, field.dtype))
+        return field.at[row].set(jnp.where(live, jnp.asarray(value, field.dtype), field[row]))
 
     return buffer.replace(
         obs=put(buffer.obs, obs),
@@ -139,9 +146,9 @@ def replay_add(buffer: ReplayBuffer, obs, action, reward, next_obs, terminated, 
         next_obs=put(buffer.next_obs, next_obs),
         terminated=put(buffer.terminated, terminated),
         truncated=put(buffer.truncated, truncated),
-        priority=buffer.priority.at[row].set(buffer.max_priority),
-        position=(row + 1) % buffer.num_rows,
-        size=jnp.minimum(buffer.size + 1, buffer.num_rows),
+        priority=put(buffer.priority, jnp.full(buffer.priority.shape[1:], buffer.max_priority)),
+        position=jnp.where(live, (row + 1) % buffer.num_rows, row),
+        size=jnp.where(live, jnp.minimum(buffer.size + 1, buffer.num_rows), buffer.size),
     )
 
 
@@ -168,18 +175,25 @@ def _check_n_step(buffer: ReplayBuffer, n_step: int):
 
 
 # -- sampling ------------------------------------------------------------------------------------
-def _sample_uniform(buffer: ReplayBuffer, key, batch_size: int, n_step: int):
+def _uniforms(key, batch_size: int, uniforms):
+    """[B] uniforms in [0, 1): the ones given, else drawn from `key`."""
+    return jax.random.uniform(key, (batch_size,)) if uniforms is None else jnp.asarray(uniforms, jnp.float32)
+
+
+def _sample_uniform(buffer: ReplayBuffer, key, batch_size: int, n_step: int, uniforms=None):
     """(row, env) uniform over the valid pairs; weights 1 (0 if none is valid)."""
     n_rows = num_valid_rows(buffer, n_step)
     # One draw over the n_rows * E valid pairs, in chronological order from the oldest row.
-    pair = jax.random.randint(key, (batch_size,), 0, jnp.maximum(n_rows * buffer.num_envs, 1))
+    n_pairs = jnp.maximum(n_rows * buffer.num_envs, 1)
+    u = _uniforms(key, batch_size, uniforms)
+    pair = jnp.minimum(jnp.floor(u * n_pairs.astype(jnp.float32)).astype(jnp.int32), n_pairs - 1)
     rows = (_oldest_row(buffer) + pair // buffer.num_envs) % buffer.num_rows
     envs = pair % buffer.num_envs
     weights = jnp.full((batch_size,), jnp.where(n_rows > 0, 1.0, 0.0), jnp.float32)
     return rows.astype(jnp.int32), envs.astype(jnp.int32), weights
 
 
-def _sample_prioritized(buffer: ReplayBuffer, key, batch_size: int, n_step: int, beta):
+def _sample_prioritized(buffer: ReplayBuffer, key, batch_size: int, n_step: int, beta, uniforms=None):
     """Inverse-CDF draws with P(i) = p_i / sum p over valid entries, and normalised IS weights.
 
     The weights are w_i = (N P(i))^-beta / max_j w_j with the max over the sampled batch (as
@@ -191,7 +205,7 @@ def _sample_prioritized(buffer: ReplayBuffer, key, batch_size: int, n_step: int,
     flat = jnp.where(valid, buffer.priority, 0.0).reshape(-1)
     cumulative = jnp.cumsum(flat)
     total = cumulative[-1]
-    u = jax.random.uniform(key, (batch_size,)) * total
+    u = _uniforms(key, batch_size, uniforms) * total
     index = jnp.searchsorted(cumulative, u, side="right")
     # u rounded up to `total` would land past the end: the last positive entry is the right one.
     last_positive = flat.shape[0] - 1 - jnp.argmax((flat > 0)[::-1])
@@ -233,7 +247,7 @@ def _n_step_batch(buffer: ReplayBuffer, rows, envs, n_step: int, gamma) -> NStep
 
 
 def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step: int = 1, gamma=0.99,
-                  prioritized: bool = False, alpha=0.6, beta=0.4):
+                  prioritized: bool = False, alpha=0.6, beta=0.4, uniforms=None):
     """Sample `batch_size` n-step transitions from the valid (row, env) entries.
 
     Args:
@@ -247,6 +261,9 @@ def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step: int = 1, g
         alpha: unused here: the stored priorities are already raised to alpha by
             `replay_update_priorities`; kept so callers can pass one config to both.
         beta: the importance-sampling exponent (may be traced, e.g. annealed to 1).
+        uniforms: [B] uniforms in [0, 1) to draw with instead of `key` (None: drawn from `key`).
+            A training loop passes pre-drawn ones: generating random bits inside every gradient
+            step made a CartPole DQN step 4x slower on CPU.
 
     Returns:
         (batch, (rows [B] int32, envs [B] int32), weights [B] float32): the n-step batch, where it
@@ -255,21 +272,23 @@ def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step: int = 1, g
     del alpha  # see the docstring
     _check_n_step(buffer, n_step)
     if prioritized:
-        rows, envs, weights = _sample_prioritized(buffer, key, batch_size, n_step, beta)
+        rows, envs, weights = _sample_prioritized(buffer, key, batch_size, n_step, beta, uniforms)
     else:
-        rows, envs, weights = _sample_uniform(buffer, key, batch_size, n_step)
+        rows, envs, weights = _sample_uniform(buffer, key, batch_size, n_step, uniforms)
     return _n_step_batch(buffer, rows, envs, n_step, gamma), (rows, envs), weights
 
 
-def replay_update_priorities(buffer: ReplayBuffer, index, td_error, alpha=0.6, eps=1e-6) -> ReplayBuffer:
+def replay_update_priorities(buffer: ReplayBuffer, index, td_error, alpha=0.6, eps=1e-6,
+                             ready=True) -> ReplayBuffer:
     """Set priority (|td| + eps)^alpha at index = (rows [B], envs [B]); raise `max_priority`.
 
     A (row, env) drawn twice in one batch has the same TD error both times (same transition, same
-    parameters), so which duplicate the scatter keeps does not matter.
+    parameters), so which duplicate the scatter keeps does not matter. `ready` (bool, may be
+    traced) False keeps every priority as it was (a gradient step that did not happen).
     """
     rows, envs = index
     priority = (jnp.abs(td_error).astype(jnp.float32) + eps) ** alpha
-    return buffer.replace(
-        priority=buffer.priority.at[rows, envs].set(priority),
-        max_priority=jnp.maximum(buffer.max_priority, jnp.max(priority)).astype(jnp.float32),
-    )
+    priority = jnp.where(ready, priority, buffer.priority[rows, envs])
+    highest = jnp.where(ready, jnp.maximum(buffer.max_priority, jnp.max(priority)), buffer.max_priority)
+    return buffer.replace(priority=buffer.priority.at[rows, envs].set(priority),
+                          max_priority=highest.astype(jnp.float32))
