@@ -241,11 +241,17 @@ class DQNAgent:
         return self.network.apply(params, self._encode(obs))
 
     def optimizer(self) -> optax.GradientTransformation:
+        """The optimiser of the network's parameters; those its `trainable_mask` marks False
+        (a Keras model's non-trainable weights) get zero updates and no optimiser state."""
         make = optax.adam if self.config.optimizer == "adam" else optax.sgd
         inner = optax.inject_hyperparams(make)(learning_rate=self.config.learning_rate)
-        if self.config.max_grad_norm is None:
+        if self.config.max_grad_norm is not None:
+            inner = optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm), inner)
+        mask = getattr(self.network, "trainable_mask", None)
+        if mask is None:
             return inner
-        return optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm), inner)
+        labels = lambda params: jax.tree.map(lambda train: "train" if train else "frozen", mask(params))  # noqa: E731
+        return optax.multi_transform({"train": inner, "frozen": optax.set_to_zero()}, labels)
 
     def init(self, key: jax.Array, spec=None) -> DQNState:
         """Fresh network weights (target = online), an empty buffer, counters at zero."""

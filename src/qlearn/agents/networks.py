@@ -5,8 +5,8 @@ A network is anything with Flax's two methods,
     params = network.init(key, obs)        # obs: [B, *obs_shape] float32
     q = network.apply(params, obs)         # q: [B, n_actions] float32
 
-so any `flax.linen.Module` of that shape can replace the built-in ones, and `KerasQNetwork` wraps
-a Keras 3 model the same way. Discrete observations (a tabular env's state index) arrive one-hot
+so any `flax.linen.Module` of that shape can replace the built-in ones, and `KerasQNetwork`
+(`qlearn.agents.keras_network`, the `qlearn[keras]` extra) wraps a Keras 3 model the same way. Discrete observations (a tabular env's state index) arrive one-hot
 encoded (`encode_observations`), which makes a bias-free `Linear` layer exactly the book's chapter 5
 Q-network: one weight per (state, action), a Q-table learned by gradient descent.
 """
@@ -19,6 +19,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qlearn.agents.keras_network import KerasQNetwork  # noqa: F401  (keras itself loads only when used)
 from qlearn.errors import QlearnError
 
 
@@ -83,40 +84,3 @@ def network_config(network) -> dict | None:
     if isinstance(network, Linear):
         return {"kind": "linear", "n_actions": network.n_actions}
     return None
-
-
-class KerasQNetwork:
-    """A Keras 3 model as a Q-network, run by `stateless_call` inside the compiled loop.
-
-    Keras must use its JAX backend (`KERAS_BACKEND=jax` before Keras is first imported). The
-    model's weights become a pytree `(trainable, non_trainable)` of arrays that qlearn's optimiser
-    updates; the model object itself is only the function.
-
-    Args:
-        model: a built or unbuilt `keras.Model` mapping [B, *obs_shape] to [B, n_actions].
-    """
-
-    def __init__(self, model):
-        import keras
-
-        if keras.backend.backend() != "jax":
-            raise QlearnError(f"Keras runs on its {keras.backend.backend()!r} backend; set KERAS_BACKEND=jax "
-                              "before importing keras to train a Keras model with qlearn.")
-        self.model = model
-
-    def init(self, key: jax.Array, obs: jax.Array):
-        """The model's current weights (Keras initialises them itself; `key` is unused)."""
-        del key
-        if not self.model.built:
-            self.model.build(obs.shape)
-        trainable = [jnp.asarray(v.value) for v in self.model.trainable_variables]
-        non_trainable = [jnp.asarray(v.value) for v in self.model.non_trainable_variables]
-        return (trainable, non_trainable)
-
-    def apply(self, params, obs: jax.Array) -> jax.Array:
-        trainable, non_trainable = params
-        q, _ = self.model.stateless_call(trainable, non_trainable, obs, training=False)
-        return q
-
-    def __repr__(self) -> str:
-        return f"KerasQNetwork({self.model.name!r})"
