@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,3 +67,17 @@ def test_ch04_cliff_sarsa_vs_q(tmp_path):
     sarsa_grid, q_grid = paths[1].splitlines()[1:5], paths[2].splitlines()[1:5]
     assert "<" not in sarsa_grid[0] and ">" in sarsa_grid[0]  # SARSA walks along the top row
     assert q_grid[2].count(">") >= 10  # Q-learning walks right along the cliff edge (row 3 of 4)
+
+
+def test_ch06_dqn_cartpole_keras(tmp_path):
+    pytest.importorskip("keras")  # the qlearn[keras] extra
+    plot = tmp_path / "curves.png"
+    out = run_example("ch06_dqn_cartpole_keras.py", "--plot", str(plot), cwd=tmp_path)
+    assert "Chapter 6 DQN (Keras" in out and "JAX backend" in out
+    rows = [numbers_after(f"{seed} ", out.split("greedy return")[1]) for seed in range(2)]
+    for online, greedy in rows:
+        assert 8 <= online <= 500 and 8 <= greedy <= 500  # CartPole returns: >= 8 steps, <= 500
+    mean, episodes, random, solved = numbers_after("mean greedy return", out)
+    assert mean == pytest.approx(np.mean([greedy for _, greedy in rows]), abs=0.06) and solved == 475
+    assert 15 < random < 30  # the random policy lasts about 22 steps
+    assert plot.stat().st_size > 10_000
