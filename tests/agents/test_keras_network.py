@@ -162,3 +162,14 @@ def test_keras_missing_or_on_another_backend_is_one_clear_sentence(monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "keras", None)  # what `import keras` does when absent
     with pytest.raises(QlearnError, match=r"pip install 'qlearn\[keras\]'"):
         KerasQNetwork(model)
+
+
+def test_params_without_non_trainables_round_trip_through_flax_serialization():
+    from flax import serialization
+
+    params = jax.tree.map(np.asarray, initial_params(KerasQNetwork(mlp(3, 2, hidden=4)), 3, seeds=2))
+    assert params[1] == []
+    back = serialization.from_bytes(params, serialization.to_bytes(params))
+    assert isinstance(back, tuple) and back[1] == [] and len(back[0]) == 4
+    for saved, restored in zip(params[0], back[0]):
+        np.testing.assert_array_equal(saved, restored)
