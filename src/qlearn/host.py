@@ -147,28 +147,123 @@ def _chunk_entry(before, after, done_count, seconds) -> dict[str, Any]:
     return entry(stats, done_count, seconds)
 
 
+# Sub-envs of one evaluation vector env at most: evaluating 1000 episodes of many lanes runs in
+# rounds rather than building thousands of env copies at once.
+MAX_EVAL_ENVS = 256
+
+
+def vector_env(envs: list[gymnasium.Env]) -> gymnasium.vector.SyncVectorEnv:
+    """A vector env over these sub-envs that resets an ending one in the same step, so the step
+    returns the next episode's first obs and `info["final_obs"]` the final one (which a
+    transition needs as next_obs)."""
+    return gymnasium.vector.SyncVectorEnv([lambda e=e: e for e in envs], copy=False,
+                                          autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP)
+
+
+def obs_array(obs) -> np.ndarray:
+    """A batch of Gymnasium observations as the agents take them: int32 for integer (Discrete)
+    observations, float32 otherwise (Box is float64 or float32); a Tuple space's batch (a tuple
+    of [N] arrays) side by side as [N, k]."""
+    if isinstance(obs, tuple):
+        obs = np.stack([np.asarray(part) for part in obs], axis=-1)
+    obs = np.asarray(obs)
+    return obs.astype(np.int32 if np.issubdtype(obs.dtype, np.integer) or obs.dtype == bool else np.float32)
+
+
+def final_obs(obs: np.ndarray, infos: dict, done: np.ndarray) -> np.ndarray:
+    """[N, ...] the obs each step led to: `info["final_obs"]` where an episode ended (the vector
+    env already put the reset obs in `obs` there), else `obs`."""
+    out = obs.copy()
+    for i in np.flatnonzero(done):
+        single = infos["final_obs"][i]
+        as_batch = tuple(np.asarray([part]) for part in single) if isinstance(single, tuple) else np.asarray(single)[None]
+        out[i] = obs_array(as_batch)[0]
+    return out
+
+
+def _info_column(infos: dict, key: str, done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([N] bool value, [N] bool present) of an info key of this step: from `final_info` where
+    the episode ended (the vector info holds the reset's info there), else from the info."""
+    n = len(done)
+    value, present = np.zeros(n, bool), np.zeros(n, bool)
+    for source, rows in ((infos, ~done), (infos.get("final_info", {}), done)):
+        if key in source:
+            mask = source.get("_" + key, np.ones(n, bool)) & rows
+            value[mask] = np.asarray(source[key])[mask].astype(bool)
+            present |= mask
+    return value, present
+
+
+def step_flags(infos: dict, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray):
+    """([N] penalty, [N] success) of one vector step, as `episode_success` reads a single env's."""
+    done = terminated | truncated
+    penalty, _ = _info_column(infos, "penalty", done)
+    success = terminated & (reward > 0)
+    for key in ("is_success", "success"):  # "success" wins when both are given, as in episode_success
+        value, present = _info_column(infos, key, done)
+        success = np.where(present, value & terminated, success)
+    return penalty, success
+
+
+def batched_act(agent, explore: bool) -> Callable:
+    """`act(states [L], obs [L, N, ...], u [L, N]) -> [L, N]` actions, jitted: every lane's agent
+    on N observations at once."""
+    one_lane = jax.vmap(lambda s, o, u: agent.act(s, o, u, explore=explore), in_axes=(None, 0, 0))
+    return jax.jit(jax.vmap(one_lane))
+
+
 def host_rollouts(env, agent, agent_states, episodes: int, seed: int, explore: bool = False,
-                  max_steps: int = 1000) -> dict[str, np.ndarray]:
-    """Greedy episodes on a host env for every lane: [L, episodes] arrays, as `evaluation.rollouts_per_lane`."""
+                  max_steps: int = 1000, act: Callable | None = None) -> dict[str, np.ndarray]:
+    """Greedy episodes on a host env for every lane: [L, episodes] arrays, as `evaluation.rollouts_per_lane`.
+
+    The episodes run side by side in one vector env (in rounds of up to MAX_EVAL_ENVS sub-envs),
+    one batched act per step; each sub-env plays exactly one episode per round (what comes after
+    its first end is ignored). Episode k of lane l starts from `reset(seed=seed * 1_000_003 +
+    l * episodes + k)`. `act`: a `batched_act` to reuse (it is compiled once per function).
+    """
     n_lanes = jax.tree.leaves(agent_states)[0].shape[0]
-    gym_env = env.env
-    limit = env.spec.max_steps or max_steps
-    act = jax.jit(lambda s, o, u: agent.act(s, o, u, explore=explore))
+    per_round = max(1, min(episodes, MAX_EVAL_ENVS // n_lanes))
+    act = act or batched_act(agent, explore)
+    vec = vector_env(lane_envs(env, n_lanes * per_round + 1)[1:])  # copies: the base env may be training
     rng = np.random.default_rng(seed)
+    limit = env.spec.max_steps or max_steps
     names = ("return", "length", "terminated", "truncated", "success", "penalties")
     out = {name: np.zeros((n_lanes, episodes)) for name in names}
-    for lane in range(n_lanes):
-        state = jax.tree.map(lambda x: x[lane], agent_states)
-        for episode in range(episodes):
-            obs, _ = gym_env.reset(seed=seed * 1_000_003 + lane * episodes + episode)
-            total, length, terminated, truncated, penalties = 0.0, 0, False, False, 0
-            while not (terminated or truncated) and length < limit:
-                action = int(act(state, jnp.int32(obs), jnp.float32(rng.random())))
-                obs, reward, terminated, truncated, info = gym_env.step(action)
-                total, length = total + float(reward), length + 1
-                penalties += bool(info.get("penalty", False))
-            success = episode_success(info, reward, terminated) if length else False
-            row = (total, length, terminated, truncated or not terminated, success, penalties)
-            for name, value in zip(names, row):
-                out[name][lane, episode] = value
+    try:
+        for first in range(0, episodes, per_round):
+            index = first + np.arange(per_round)
+            seeds = (seed * 1_000_003 + np.arange(n_lanes)[:, None] * episodes + index[None, :]) % 2**32
+            rows = _one_episode_each(vec, act, agent_states, seeds, limit, rng)
+            keep = index < episodes
+            for name in names:
+                out[name][:, index[keep]] = rows[name][:, keep]
+    finally:
+        vec.close()
     return out
+
+
+def _one_episode_each(vec, act, agent_states, seeds: np.ndarray, limit: int, rng) -> dict[str, np.ndarray]:
+    """Play one episode in every sub-env ([L, N] of them, seeded by `seeds` [L, N]): [L, N] totals;
+    an episode not over after `limit` steps counts as truncated."""
+    shape = seeds.shape
+    obs = obs_array(vec.reset(seed=[int(s) for s in seeds.ravel()])[0])
+    totals = {name: np.zeros(shape[0] * shape[1]) for name in ("return", "length", "penalties")}
+    flags = {name: np.zeros(shape[0] * shape[1], bool) for name in ("terminated", "truncated", "success")}
+    over = np.zeros(shape[0] * shape[1], bool)
+    for _ in range(limit):
+        u = jnp.asarray(rng.random(shape), jnp.float32)
+        actions = np.asarray(act(agent_states, jnp.asarray(obs.reshape(*shape, *obs.shape[1:])), u)).ravel()
+        next_obs, reward, terminated, truncated, infos = vec.step(actions)
+        penalty, success = step_flags(infos, reward, terminated, truncated)
+        live = ~over
+        totals["return"] += np.where(live, reward, 0.0)
+        totals["length"] += live
+        totals["penalties"] += live & penalty
+        for name, value in (("terminated", terminated), ("truncated", truncated), ("success", success)):
+            flags[name] |= live & value
+        over |= terminated | truncated
+        if over.all():
+            break
+        obs = obs_array(next_obs)
+    flags["truncated"] |= ~over  # cut at the step limit
+    return {name: value.reshape(shape) for name, value in {**totals, **flags}.items()}
