@@ -50,7 +50,12 @@ class HostLanes:
 
 
 def train_host(config, env, points, agents, on_chunk: Callable | None = None) -> TrainResult:
-    """Train on a host env: `config.episodes` episodes per lane, `config.chunk_steps` per chunk."""
+    """Train on a host env: `config.episodes` episodes per lane, `config.chunk_steps` per chunk
+    (deep agents: `qlearn.host_deep.train_host_deep`)."""
+    if config.is_deep:
+        from qlearn.host_deep import train_host_deep
+
+        return train_host_deep(config, env, points, agents, on_chunk=on_chunk)
     n_lanes = len(points) * config.seeds
     envs = lane_envs(env, n_lanes)
     states = initial_agent_states(config, env, agents)

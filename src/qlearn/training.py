@@ -712,7 +712,8 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes,
                          chunk_log=list(chunk_log or []), compile_seconds=time.perf_counter() - started,
                          train_seconds=sum(c["seconds"] for c in chunk_log or []))
-    tracker = SolveTracker(config, env, agents[0], params, began) if config.is_deep else None
+    tracker = (SolveTracker(config, env.spec, native_returns(config, env, agents[0], params), began)
+               if config.is_deep else None)
     block = block_steps(agents[0])
     previous, blocks = None, 0
     while not finished(config, result):
@@ -771,34 +772,44 @@ def solve_threshold(config: TrainConfig, spec) -> float | None:
     return config.target_return if config.target_return is not None else spec.reward_threshold
 
 
+def native_returns(config: TrainConfig, env, agent, params) -> Callable:
+    """`returns(states [L]) -> [L, solve_episodes]` greedy returns of every lane on a native env:
+    one compiled, vmapped rollout program, on fresh evaluation keys at each call."""
+    from qlearn.evaluation import rollouts
+
+    episodes = config.solve_episodes
+    lane_returns = jax.jit(jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"]))
+    key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
+
+    def returns(states):
+        nonlocal key
+        key, now = jax.random.split(key)
+        n_lanes = jax.tree.leaves(states)[0].shape[0]
+        return np.asarray(lane_returns(states, jax.random.split(now, n_lanes)))
+
+    return returns
+
+
 class SolveTracker:
     """Greedy evaluations of a deep agent during training: best parameters and early stop.
 
-    After each chunk every lane's greedy policy plays `solve_episodes` episodes (one compiled,
-    vmapped program); a lane's parameters are kept when they beat its best so far; training
-    stops once every lane has been solved at some evaluation (its best parameters then are
-    solved ones, whatever later training did to the network).
+    After each chunk every lane's greedy policy plays `solve_episodes` episodes (`returns`: the
+    native path's compiled rollouts, or the host path's vector env); a lane's parameters are kept
+    when they beat its best so far; training stops once every lane has been solved at some
+    evaluation (its best parameters then are solved ones, whatever later training did to the
+    network).
     """
 
-    def __init__(self, config: TrainConfig, env, agent, params, began: float):
-        from qlearn.evaluation import rollouts
-
+    def __init__(self, config: TrainConfig, spec, returns: Callable, began: float):
         self.config, self.began = config, began
-        self.threshold = solve_threshold(config, env.spec)
-        episodes = config.solve_episodes
-
-        def lane_returns(agent_state, key):
-            return rollouts(env, agent, agent_state, params, key, episodes)["return"]
-
-        self.returns = jax.jit(jax.vmap(lane_returns))
-        self.key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
+        self.threshold = solve_threshold(config, spec)
+        self.returns = returns
 
     def evaluate(self, result: TrainResult) -> bool:
         """Evaluate every lane, update the result's best/solved records; True when all solved."""
         n_lanes = result.n_lanes
-        self.key, key = jax.random.split(self.key)
         states = result.lanes.agent
-        mean = np.asarray(self.returns(states, jax.random.split(key, n_lanes))).mean(axis=1)
+        mean = np.asarray(self.returns(states)).mean(axis=1)
         steps = np.asarray(states.step)
         seconds = time.perf_counter() - self.began
         result.eval_log.append({"step": steps.tolist(), "seconds": seconds, "mean_return": mean.tolist()})

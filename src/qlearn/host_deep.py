@@ -1,0 +1,221 @@
+"""The host-side loop for deep agents: DQN and the Q-network on any Gymnasium env with discrete actions.
+
+All lanes' envs (L lanes x E = `agent.num_envs` envs each) are sub-envs of one Gymnasium
+`SyncVectorEnv` that resets an ending episode in the same step, so a step hands back the reset
+obs for acting and `info["final_obs"]` for the transition. Acting, observing and learning are the
+agent's pure functions, jitted and vmapped over lanes, in the order of
+`qlearn.deep_step.make_iteration`: `train_frequency` env steps (act, step, observe), then one
+learn round (target update, `gradient_steps` gradient steps). To cut dispatches, each env step
+is one compiled call: observe the step's transitions (and learn, after an iteration's last step),
+then act on the next obs, which is the same order.
+
+Sub-env `l * E + e` is env `e` of lane `l`; the result's arrays have the native deep lane's form
+(`obs` [L, E, ...], `action` [L, E], `episode_totals` [L, E, 3]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qlearn.agents import Transition
+from qlearn.deep_step import NO_STEP_LIMIT
+from qlearn.host import _chunk_entry, batched_act, final_obs, host_rollouts, lane_envs, obs_array, step_flags, vector_env
+from qlearn.training import METRIC_COLUMNS, Lane, SolveTracker, TrainResult, chunk_length, initial_agent_states
+
+
+def learn_round(agent, state, active):
+    """One lane's learning after an iteration's env steps: target update, then `gradient_steps`
+    gradient steps, all held back unless `active` (bool: the lane had budget when the iteration began)."""
+    state = agent.update_target(state)
+    return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
+
+
+class DeepHostLanes:
+    """The jitted, lane-vmapped agent functions of the host loop (shapes: states [L], obs
+    [L, E, ...], uniforms [L, E], transitions [L, E], `learning` [L] bool)."""
+
+    def __init__(self, agent):
+        act_envs = jax.vmap(agent.act, in_axes=(None, 0, 0))
+
+        def observe_act(state, transition, obs, u):
+            state = agent.observe(state, transition)
+            return state, act_envs(state, obs, u)
+
+        def observe_learn_act(state, transition, learning, obs, u):
+            state = learn_round(agent, agent.observe(state, transition), learning)
+            return state, act_envs(state, obs, u)
+
+        # The states are donated: each step rewrites one row of the replay buffer, and without
+        # donation every call copied the whole buffer. So the loop never reads a state it has
+        # passed on; the result gets copies (`as_lanes`).
+        self.act = jax.jit(jax.vmap(act_envs))
+        self.observe_act = jax.jit(jax.vmap(observe_act), donate_argnums=0)
+        self.observe_learn_act = jax.jit(jax.vmap(observe_learn_act), donate_argnums=0)
+
+
+@dataclasses.dataclass
+class HostRun:
+    """The mutable state of a host run between steps (numpy on the host, agent states on device).
+
+    Attributes:
+        states: agent states [L]; obs: [L * E, ...] current observations; actions: [L * E] chosen for them.
+        running: [L * E, 3] return, length, penalties of each sub-env's current episode.
+        metrics: [L, episodes, 6] rows of METRIC_COLUMNS; episodes_done: [L] episodes finished
+            while active (the agent's own episode counter, mirrored so the host needs no sync);
+        steps_done: [L] env steps taken while active (mirrors the agent's step counter).
+    """
+
+    vec: Any
+    states: Any
+    obs: np.ndarray
+    actions: np.ndarray
+    running: np.ndarray
+    metrics: np.ndarray
+    episodes_done: np.ndarray
+    steps_done: np.ndarray
+    rng: np.random.Generator
+
+
+def lane_active(run: HostRun, episodes: int, steps: int | None) -> np.ndarray:
+    """[L] bool: the lane still has budget (as `deep_step.is_active`)."""
+    limit = NO_STEP_LIMIT if steps is None else steps
+    return (run.episodes_done < episodes) & (run.steps_done < limit)
+
+
+def env_step(run: HostRun, active: np.ndarray, n_envs: int) -> Transition:
+    """Step every sub-env with its action, file finished episodes; the [L, E] transitions (mask:
+    the lane's activity) with the FINAL obs as next_obs. Sets `run.obs` to the next obs (reset
+    obs where an episode ended)."""
+    n_lanes = len(active)
+    next_obs, reward, terminated, truncated, infos = run.vec.step(run.actions)
+    next_obs = obs_array(next_obs)
+    reward = np.asarray(reward, np.float32)
+    terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+    penalty, success = step_flags(infos, reward, terminated, truncated)
+    live = np.repeat(active, n_envs)
+    record(run, reward, terminated, truncated, penalty, success, live, n_envs)
+    # numpy arrays, which the jitted call moves to the device with its other arguments (one
+    # transfer per array by hand cost more than the env step).
+    lanes = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
+    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(np.int32)), reward=lanes(reward),
+                            next_obs=lanes(final_obs(next_obs, infos, terminated | truncated)),
+                            terminated=lanes(terminated), truncated=lanes(truncated),
+                            next_action=np.full((n_lanes, n_envs), -1, np.int32),
+                            mask=lanes(live.astype(np.float32)))
+    run.obs = next_obs
+    return transition
+
+
+def record(run: HostRun, reward, terminated, truncated, penalty, success, live, n_envs: int) -> None:
+    """Add the step to the running totals of live sub-envs; file each finished episode of an active
+    lane as its next metrics row (rows past the episode budget are dropped, as `record_block` does)."""
+    run.running[live] += np.stack([reward, np.ones_like(reward), penalty], axis=1)[live]
+    run.steps_done += live.reshape(-1, n_envs).sum(axis=1)
+    done = terminated | truncated
+    for i in np.flatnonzero(done & live):
+        lane = i // n_envs
+        row = run.episodes_done[lane]
+        if row < run.metrics.shape[1]:
+            total, length, penalties = run.running[i]
+            run.metrics[lane, row] = (total, length, terminated[i], truncated[i], penalties, success[i])
+        run.episodes_done[lane] += 1
+    run.running[done] = 0.0
+
+
+def iteration(run: HostRun, batch: DeepHostLanes, agent, episodes: int, steps: int | None) -> None:
+    """One deep iteration of every lane: `train_frequency` env steps, then the learn round."""
+    n_lanes, n_envs = len(run.episodes_done), agent.num_envs
+    learning = lane_active(run, episodes, steps)  # learns after the steps it was active for
+    frequency = agent.config.train_frequency
+    for step in range(frequency):
+        transition = env_step(run, lane_active(run, episodes, steps), n_envs)
+        obs = run.obs.reshape(n_lanes, n_envs, *run.obs.shape[1:])
+        u = run.rng.random((n_lanes, n_envs), np.float32)
+        if step < frequency - 1:
+            run.states, actions = batch.observe_act(run.states, transition, obs, u)
+        else:
+            run.states, actions = batch.observe_learn_act(run.states, transition, learning, obs, u)
+        run.actions = np.asarray(actions).ravel()
+
+
+def start(config, env, agents, n_lanes: int) -> tuple[HostRun, DeepHostLanes]:
+    """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
+    the first actions."""
+    agent = agents[0]
+    n_envs = agent.num_envs
+    vec = vector_env(lane_envs(env, n_lanes * n_envs))
+    obs = obs_array(vec.reset(seed=config.seed * 1_000_003)[0])  # sub-env i gets seed + i
+    batch = DeepHostLanes(agent)
+    rng = np.random.default_rng(config.seed)
+    states = initial_agent_states(config, env, agents)
+    u = jnp.asarray(rng.random((n_lanes, n_envs)), jnp.float32)
+    actions = np.asarray(batch.act(states, jnp.asarray(obs.reshape(n_lanes, n_envs, *obs.shape[1:])), u)).ravel()
+    run = HostRun(vec=vec, states=states, obs=obs, actions=actions, running=np.zeros((n_lanes * n_envs, 3)),
+                  metrics=np.zeros((n_lanes, config.episodes, len(METRIC_COLUMNS)), np.float32),
+                  episodes_done=np.zeros(n_lanes, np.int64), steps_done=np.zeros(n_lanes, np.int64), rng=rng)
+    return run, batch
+
+
+def as_lanes(run: HostRun, n_envs: int) -> Lane:
+    """The run as batched `Lane`s [L] (no env state: the envs live in Gymnasium)."""
+    n_lanes = len(run.episodes_done)
+    per_lane = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
+    # A copy: the loop donates its states to the next step.
+    return Lane(agent=jax.tree.map(jnp.copy, run.states), env_state=None, obs=jnp.asarray(per_lane(run.obs)),
+                action=jnp.asarray(per_lane(run.actions.astype(np.int32))),
+                episode_totals=jnp.asarray(per_lane(run.running), jnp.float32), metrics=jnp.asarray(run.metrics),
+                key_data=jnp.zeros((n_lanes, 2), jnp.uint32))
+
+
+def host_greedy_returns(config, env, agent) -> Callable:
+    """`returns(states [L]) -> [L, solve_episodes]` greedy returns on fresh seeds at each call
+    (the host twin of `training.native_returns`); the batched act is compiled once."""
+    act = batched_act(agent, explore=False)
+    calls = 0
+
+    def returns(states):
+        nonlocal calls
+        calls += 1
+        seed = (config.seed + 1_000_003) * 1_000 + calls  # apart from training's seeds
+        return host_rollouts(env, agent, states, config.solve_episodes, seed, act=act)["return"]
+
+    return returns
+
+
+def train_host_deep(config, env, points, agents, on_chunk: Callable | None = None) -> TrainResult:
+    """Train a deep agent on a host env until every lane has used its budget (`config.episodes`,
+    `config.steps`), in chunks of `chunk_length(config)` env steps per lane, each followed by a
+    greedy evaluation (best parameters, solved early stop) and `on_chunk(result)`."""
+    began = time.perf_counter()
+    agent = agents[0]
+    n_lanes = len(points) * config.seeds
+    run, batch = start(config, env, agents, n_lanes)
+    per_chunk = max(1, chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
+    tracker = SolveTracker(config, env.spec, host_greedy_returns(config, env, agent), began)
+    result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=as_lanes(run, agent.num_envs),
+                         chunk_log=[], compile_seconds=0.0, train_seconds=0.0)
+    try:
+        while lane_active(run, config.episodes, config.steps).any():
+            started = time.perf_counter()
+            for _ in range(per_chunk):
+                if not lane_active(run, config.episodes, config.steps).any():
+                    break
+                iteration(run, batch, agent, config.episodes, config.steps)
+            seconds = time.perf_counter() - started
+            result.train_seconds += seconds
+            result.lanes = as_lanes(run, agent.num_envs)
+            # A deep lane's chunk stats read only the state after the chunk (the one before was donated).
+            result.chunk_log.append(_chunk_entry(result.lanes.agent, result.lanes.agent, run.episodes_done, seconds))
+            result.stopped_early = tracker.evaluate(result)
+            if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
+                break
+    finally:
+        for copy in run.vec.envs[1:]:  # the first sub-env is the caller's own env: left open
+            copy.close()
+    return result
