@@ -6,8 +6,8 @@ obs for acting and `info["final_obs"]` for the transition. Acting, observing and
 agent's pure functions, jitted and vmapped over lanes, in the order of
 `qlearn.deep_step.make_iteration`: `train_frequency` env steps (act, step, observe), then one
 learn round (target update, `gradient_steps` gradient steps). To cut dispatches, each env step
-is one compiled call: observe the step's transitions (and learn, after an iteration's last step),
-then act on the next obs, which is the same order.
+is one compiled call (`make_host_step`): observe the step's transitions (and learn, after an
+iteration's last step), then act on the next obs, which is the same order.
 
 Sub-env `l * E + e` is env `e` of lane `l`; the result's arrays have the native deep lane's form
 (`obs` [L, E, ...], `action` [L, E], `episode_totals` [L, E, 3]).
@@ -36,27 +36,37 @@ def learn_round(agent, state, active):
     return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
 
 
-class DeepHostLanes:
-    """The jitted, lane-vmapped agent functions of the host loop (shapes: states [L], obs
-    [L, E, ...], uniforms [L, E], transitions [L, E], `learning` [L] bool)."""
+def make_host_step(agent) -> Callable:
+    """`step(states, transitions, learning, learn_now, obs, u) -> (states, actions)`, jitted: every
+    lane observes its [E] transitions, then (when `learn_now`, after an iteration's last env step)
+    runs its learn round, then acts on the next obs [L, E, ...] with uniforms [L, E].
 
-    def __init__(self, agent):
-        act_envs = jax.vmap(agent.act, in_axes=(None, 0, 0))
+    One compiled function for both kinds of step: `learn_now` is one unbatched flag, so `lax.cond`
+    really skips the learn round (a per-lane flag under vmap would run it at every step), and the
+    program compiles once instead of twice (seconds each on a busy CPU). The states are donated:
+    each step rewrites one row of the replay buffer, and without donation every call copied the
+    whole buffer (2.4 ms a step instead of 0.9 on CartPole). So the loop never reads a state it
+    has passed on; the result gets copies (`as_lanes`).
+    """
+    act_envs = jax.vmap(agent.act, in_axes=(None, 0, 0))
+    observe = jax.vmap(agent.observe)
+    learn = jax.vmap(lambda state, active: learn_round(agent, state, active))
 
-        def observe_act(state, transition, obs, u):
-            state = agent.observe(state, transition)
-            return state, act_envs(state, obs, u)
+    def step(states, transitions, learning, learn_now, obs, u):
+        states = observe(states, transitions)
+        states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning)
+        return states, jax.vmap(act_envs)(states, obs, u)
 
-        def observe_learn_act(state, transition, learning, obs, u):
-            state = learn_round(agent, agent.observe(state, transition), learning)
-            return state, act_envs(state, obs, u)
+    return jax.jit(step, donate_argnums=0)
 
-        # The states are donated: each step rewrites one row of the replay buffer, and without
-        # donation every call copied the whole buffer. So the loop never reads a state it has
-        # passed on; the result gets copies (`as_lanes`).
-        self.act = jax.jit(jax.vmap(act_envs))
-        self.observe_act = jax.jit(jax.vmap(observe_act), donate_argnums=0)
-        self.observe_learn_act = jax.jit(jax.vmap(observe_learn_act), donate_argnums=0)
+
+def idle_transitions(obs: np.ndarray, n_lanes: int, n_envs: int) -> Transition:
+    """[L, E] transitions with mask 0 (neither stored nor counted): what the first step, which
+    only acts, observes."""
+    zeros = np.zeros((n_lanes, n_envs))
+    return Transition(obs=obs, action=zeros.astype(np.int32), reward=zeros.astype(np.float32), next_obs=obs,
+                      terminated=zeros.astype(bool), truncated=zeros.astype(bool),
+                      next_action=np.full((n_lanes, n_envs), -1, np.int32), mask=zeros.astype(np.float32))
 
 
 @dataclasses.dataclass
@@ -128,7 +138,7 @@ def record(run: HostRun, reward, terminated, truncated, penalty, success, live, 
     run.running[done] = 0.0
 
 
-def iteration(run: HostRun, batch: DeepHostLanes, agent, episodes: int, steps: int | None) -> None:
+def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: int | None) -> None:
     """One deep iteration of every lane: `train_frequency` env steps, then the learn round."""
     n_lanes, n_envs = len(run.episodes_done), agent.num_envs
     learning = lane_active(run, episodes, steps)  # learns after the steps it was active for
@@ -137,29 +147,29 @@ def iteration(run: HostRun, batch: DeepHostLanes, agent, episodes: int, steps: i
         transition = env_step(run, lane_active(run, episodes, steps), n_envs)
         obs = run.obs.reshape(n_lanes, n_envs, *run.obs.shape[1:])
         u = run.rng.random((n_lanes, n_envs), np.float32)
-        if step < frequency - 1:
-            run.states, actions = batch.observe_act(run.states, transition, obs, u)
-        else:
-            run.states, actions = batch.observe_learn_act(run.states, transition, learning, obs, u)
+        run.states, actions = host_step(run.states, transition, learning, step == frequency - 1, obs, u)
         run.actions = np.asarray(actions).ravel()
 
 
-def start(config, env, agents, n_lanes: int) -> tuple[HostRun, DeepHostLanes]:
+def start(config, env, agents, n_lanes: int) -> tuple[HostRun, Callable]:
     """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
     the first actions."""
     agent = agents[0]
     n_envs = agent.num_envs
     vec = vector_env(lane_envs(env, n_lanes * n_envs))
     obs = obs_array(vec.reset(seed=config.seed * 1_000_003)[0])  # sub-env i gets seed + i
-    batch = DeepHostLanes(agent)
+    host_step = make_host_step(agent)
     rng = np.random.default_rng(config.seed)
     states = initial_agent_states(config, env, agents)
-    u = jnp.asarray(rng.random((n_lanes, n_envs)), jnp.float32)
-    actions = np.asarray(batch.act(states, jnp.asarray(obs.reshape(n_lanes, n_envs, *obs.shape[1:])), u)).ravel()
+    obs_lanes = obs.reshape(n_lanes, n_envs, *obs.shape[1:])
+    idle = idle_transitions(obs_lanes, n_lanes, n_envs)
+    states, actions = host_step(states, idle, np.zeros(n_lanes, bool), False, obs_lanes,
+                                rng.random((n_lanes, n_envs), np.float32))
+    actions = np.asarray(actions).ravel()
     run = HostRun(vec=vec, states=states, obs=obs, actions=actions, running=np.zeros((n_lanes * n_envs, 3)),
                   metrics=np.zeros((n_lanes, config.episodes, len(METRIC_COLUMNS)), np.float32),
                   episodes_done=np.zeros(n_lanes, np.int64), steps_done=np.zeros(n_lanes, np.int64), rng=rng)
-    return run, batch
+    return run, host_step
 
 
 def as_lanes(run: HostRun, n_envs: int) -> Lane:
@@ -195,7 +205,7 @@ def train_host_deep(config, env, points, agents, on_chunk: Callable | None = Non
     began = time.perf_counter()
     agent = agents[0]
     n_lanes = len(points) * config.seeds
-    run, batch = start(config, env, agents, n_lanes)
+    run, host_step = start(config, env, agents, n_lanes)
     per_chunk = max(1, chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
     tracker = SolveTracker(config, env.spec, host_greedy_returns(config, env, agent), began)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=as_lanes(run, agent.num_envs),
@@ -206,7 +216,7 @@ def train_host_deep(config, env, points, agents, on_chunk: Callable | None = Non
             for _ in range(per_chunk):
                 if not lane_active(run, config.episodes, config.steps).any():
                     break
-                iteration(run, batch, agent, config.episodes, config.steps)
+                iteration(run, host_step, agent, config.episodes, config.steps)
             seconds = time.perf_counter() - started
             result.train_seconds += seconds
             result.lanes = as_lanes(run, agent.num_envs)

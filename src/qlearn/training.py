@@ -589,7 +589,9 @@ class TrainResult:
         metrics = np.asarray(self.lanes.metrics)
         frames = []
         for lane in range(self.n_lanes):
-            n = int(self.episodes_done[lane])
+            # A lane of several envs can finish episodes past its budget in its last step; the
+            # metrics hold the budget's rows only.
+            n = min(int(self.episodes_done[lane]), metrics.shape[1])
             rows = metrics[lane, :n]
             frame = pd.DataFrame(rows, columns=list(METRIC_COLUMNS))
             frame.insert(0, "episode", np.arange(n))
