@@ -7,6 +7,7 @@ precision. A DQN (an MLP with Adam) only approximates, so it is held to a small 
 far below what a wrong target would give (a terminal bootstrapped, a truncation not bootstrapped).
 """
 
+import flax.linen as nn
 import jax
 import numpy as np
 import pytest
@@ -97,3 +98,33 @@ def test_step_budget_is_kept_and_learning_waits_for_learning_starts():
 def test_impossible_sizes_are_refused_with_one_sentence(fields, phrase):
     with pytest.raises(QlearnError, match=phrase.replace("(", r"\(").replace(")", r"\)").replace("]", r"\]")):
         train(env=CHAIN, algo="dqn", steps=100, dqn=DQNConfig(**fields))
+
+
+class TwoHeads(nn.Module):
+    """A user's own Flax network: a shared tanh layer and a per-action linear read-out."""
+
+    n_actions: int
+
+    @nn.compact
+    def __call__(self, obs):
+        hidden = nn.tanh(nn.Dense(16)(obs))
+        return nn.Dense(self.n_actions)(hidden)
+
+
+def test_a_flax_module_of_ones_own_replaces_the_mlp(tmp_path):
+    from qlearn import runs
+
+    result = train(env=CHAIN, algo="dqn", steps=3000, episodes=3000, seeds=2, gamma=0.9, epsilon=0.5,
+                   dqn=small_dqn(), network=TwoHeads(n_actions=1), chunk_steps=BLOCK_STEPS)
+    assert isinstance(result.agent.network, TwoHeads)
+    np.testing.assert_allclose(q_tables(result)[:, :, 0], [[0.9, 1.0]] * 2, atol=0.05)
+    # A run of a registered env saves and loads back with the network given again.
+    result = train(env="FrozenLake-v1", algo="dqn", steps=300, episodes=300, seeds=2, dqn=small_dqn(),
+                   network=TwoHeads(n_actions=4), chunk_steps=BLOCK_STEPS)
+    runs.save_result(result, tmp_path, summary=None)
+    with pytest.raises(QlearnError, match="network of the user's own"):
+        runs.load(tmp_path)
+    with pytest.raises(QlearnError, match="other shapes"):  # a different network than the run's
+        runs.load(tmp_path, network=TwoHeads(n_actions=2))
+    loaded = runs.load(tmp_path, network=TwoHeads(n_actions=4), params="final")
+    np.testing.assert_allclose(loaded.qtable, q_tables(result), rtol=1e-6)
