@@ -15,8 +15,13 @@ from qlearn.errors import QlearnError
 
 # The book's chapter 6 agent (Keras): two hidden layers of 24, Adam 1e-3, MSE, gamma 0.95, epsilon
 # 1.0 decaying by 0.995 per episode to 0.01, learning from every transition as it comes.
+# 1,000 episodes (was 300): 0.995 per episode takes ~920 episodes to reach the 0.01 floor, so 300
+# episodes ended every run with epsilon still 0.22, before the climb. Measured on CartPole-v1, 4
+# seeds: with replay, 300 episodes gave online returns of ~190 at best and falling (best greedy
+# 310, 1 seed of 4 solved); 1,000 solved all 4 (best greedy 500, the slowest after 147k steps).
+# Without replay, 300 gave best greedy 68; 1,000 gave 469 (3 of 4 solved).
 _BOOK_CH6 = {
-    "train": {"gamma": 0.95, "epsilon": 1.0, "epsilon_decay": 0.995, "epsilon_min": 0.01, "episodes": 300,
+    "train": {"gamma": 0.95, "epsilon": 1.0, "epsilon_decay": 0.995, "epsilon_min": 0.01, "episodes": 1000,
               "steps": None},
     "dqn": {"hidden": (24, 24), "learning_rate": 1e-3, "loss": "mse", "max_grad_norm": None, "replay": False,
             "learning_starts": 0, "train_frequency": 1, "gradient_steps": 1, "target_update": 0},
