@@ -66,3 +66,42 @@ def test_ch04_cliff_sarsa_vs_q(tmp_path):
     sarsa_grid, q_grid = paths[1].splitlines()[1:5], paths[2].splitlines()[1:5]
     assert "<" not in sarsa_grid[0] and ">" in sarsa_grid[0]  # SARSA walks along the top row
     assert q_grid[2].count(">") >= 10  # Q-learning walks right along the cliff edge (row 3 of 4)
+
+
+def test_ch05_q_network_taxi(tmp_path):
+    plot = tmp_path / "q_network.png"
+    out = run_example("ch05_q_network_taxi.py", "--plot", str(plot), cwd=tmp_path)
+    taxi, frozen = out.split("FrozenLake-v1: Q-network")
+    for part, optimum in ((taxi, 7.93), (frozen, 0.744)):
+        greedy = numbers_after("greedy exact return", part)[0]
+        random_return, best = numbers_after("random baseline", part)[:2]
+        assert best == pytest.approx(optimum, abs=0.005)
+        assert greedy <= best + 1e-6
+        # far above the random policy: Taxi -771 -> within ~10 of the optimum after 3,000 episodes
+        assert greedy > random_return + 0.8 * (best - random_return)
+    assert plot.stat().st_size > 10_000
+
+
+def test_ch06_dqn_cartpole(tmp_path):
+    plot = tmp_path / "dqn.png"
+    out = run_example("ch06_dqn_cartpole.py", "--plot", str(plot), cwd=tmp_path)
+    without, with_replay = out.split("with replay (preset")[1:]
+    late = numbers_after("late online score", with_replay)[-1]
+    greedy, random_return = numbers_after("greedy mean return", with_replay)[:2]
+    assert random_return == pytest.approx(22, abs=3)
+    assert late > 2 * random_return  # 200 episodes with replay: ~140 online against random's ~22
+    assert greedy > 2 * random_return
+    assert numbers_after("late online score", without)[-1] > 0
+    assert plot.stat().st_size > 10_000
+
+
+def test_dqn_variants_cartpole(tmp_path):
+    plot = tmp_path / "variants.png"
+    out = run_example("dqn_variants_cartpole.py", "--plot", str(plot), cwd=tmp_path)
+    table = out.split("per variant")[1]
+    for name in ("DQN ", "double DQN", "dueling DQN", "double + dueling"):
+        mean, low, high = numbers_after(name, table)[:3]
+        assert low <= mean <= high
+        assert mean > 40  # 4,000 steps already lift every variant well above random's ~22
+    assert "P(a seed of the variant beats a seed of DQN)" in out
+    assert plot.stat().st_size > 10_000
