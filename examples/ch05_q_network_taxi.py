@@ -22,11 +22,11 @@ What works (checked with this script, 4 seeds; see the printed output):
 
 - Taxi-v4 with the chapter's numbers, gamma 0.9, learning_rate 0.1, epsilon 0.1, 10,000 episodes:
   every seed's greedy policy reaches the exact optimum 7.93 (random: -771). The online return of
-  the last episodes stays lower (about 3) because 10% of the actions are still random.
+  the last episodes stays lower (about 2.3) because 10% of the actions are still random.
 - FrozenLake-v1 (slippery 4x4) with gamma 0.99, learning_rate 0.1, epsilon 0.1: the greedy success
   rate reaches 0.71-0.74 against the optimum 0.744 within the 100-step limit (random: 0.014).
   Training stops early once every seed's greedy policy scores Gymnasium's threshold 0.70 over 100
-  evaluation episodes, typically after about 1,500 episodes.
+  evaluation episodes, after about 2,200 episodes (4 seeds).
 
     python examples/ch05_q_network_taxi.py [--quick] [--plot FILE]
 """
