@@ -85,7 +85,7 @@ def test_ch05_q_network_taxi(tmp_path):
 def test_ch06_dqn_cartpole(tmp_path):
     plot = tmp_path / "dqn.png"
     out = run_example("ch06_dqn_cartpole.py", "--plot", str(plot), cwd=tmp_path)
-    without, with_replay = out.split("with replay (preset")[1:]
+    without, with_replay = out.split("without replay (preset")[1].split("with replay (preset")
     late = numbers_after("late online score", with_replay)[-1]
     greedy, random_return = numbers_after("greedy mean return", with_replay)[:2]
     assert random_return == pytest.approx(22, abs=3)
@@ -98,7 +98,7 @@ def test_ch06_dqn_cartpole(tmp_path):
 def test_dqn_variants_cartpole(tmp_path):
     plot = tmp_path / "variants.png"
     out = run_example("dqn_variants_cartpole.py", "--plot", str(plot), cwd=tmp_path)
-    table = out.split("per variant")[1]
+    table = out.split("per variant (greedy return")[1]
     for name in ("DQN ", "double DQN", "dueling DQN", "double + dueling"):
         mean, low, high = numbers_after(name, table)[:3]
         assert low <= mean <= high
