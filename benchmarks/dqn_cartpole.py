@@ -81,6 +81,10 @@ def _num(x):
     return None if math.isnan(x) else x
 
 
+def _progress(message: str) -> None:
+    print(f"[dqn_cartpole {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
 def _median(values):
     values = [v for v in values if v is not None and not math.isnan(v)]
     return statistics.median(values) if values else None
@@ -101,9 +105,11 @@ def qlearn_config(env: str, preset: str, seeds: int, size: dict, *, steps: int |
     return dataclasses.replace(config, **changes)
 
 
-def qlearn_run(env: str, preset: str, seeds: int, size: dict, threshold: float, early_stop: bool = True) -> dict:
+def qlearn_run(env: str, preset: str, seeds: int, size: dict, threshold: float,
+               early_stop: bool = True) -> dict:
     """Train the preset on `seeds` seeds in one program and evaluate each seed's best parameters."""
     config = qlearn_config(env, preset, seeds, size, early_stop=early_stop)
+    _progress(f"qlearn {preset} preset on {env}, {seeds} seeds")
     began = time.perf_counter()
     result = train(config)
     wall = time.perf_counter() - began
@@ -142,6 +148,7 @@ def speed_run(seeds: int, steps: int, size: dict) -> dict:
     """Aggregate agent env-steps/s of `seeds` seeds, early stop off, compile excluded."""
     config = qlearn_config("CartPole-v1", "cartpole", seeds, size, steps=steps, early_stop=False)
     config = dataclasses.replace(config, eval_every=steps)  # one evaluation, at the end (not timed)
+    _progress(f"qlearn speed, {seeds} seed(s) x {steps:,} steps")
     result = train(config)
     return {"seeds": seeds, "steps_per_seed": steps, "env_steps": result.env_steps,
             "compile_seconds": result.compile_seconds, "train_seconds": result.train_seconds,
@@ -194,6 +201,7 @@ def sb3_run(seed: int, size: dict, early_stop: bool = True) -> dict:
                 return not early_stop
             return True
 
+    _progress(f"SB3 DQN seed {seed}")
     began = time.perf_counter()
     env = gymnasium.make("CartPole-v1")
     model = DQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **ZOO_CARTPOLE)
@@ -224,6 +232,13 @@ def sb3_summary(runs: list[dict]) -> dict:
             "runs": runs}
 
 
+def _checkpoint(args, results: dict) -> None:
+    """Write the numbers so far to the --json PATH (a long run that is cut off keeps its parts)."""
+    if args.json and args.json != "-":
+        with open(args.json, "w") as out:
+            json.dump(results, out, indent=2)
+
+
 def measure(args) -> dict:
     size = dict(SIZES["quick" if args.quick else "full"])
     if args.speed_steps:
@@ -244,6 +259,7 @@ def measure(args) -> dict:
         q["repeats"] = [{k: r[k] for k in ("wall_seconds", "env_steps", "solved_fraction", "median_time_to_solve",
                                            "per_seed_time_to_solve", "per_seed_best_return")} for r in runs]
     results["qlearn"] = q
+    _checkpoint(args, results)
 
     if args.skip_sb3:
         results["sb3"] = None
@@ -252,19 +268,27 @@ def measure(args) -> dict:
         results["sb3"] = None
         results["sb3_skipped"] = "stable-baselines3 or torch is not installed"
     else:
-        results["sb3"] = sb3_summary([sb3_run(seed, size, early_stop) for seed in range(sb3_seeds)])
+        sb3_runs = []
+        for seed in range(sb3_seeds):
+            sb3_runs.append(sb3_run(seed, size, early_stop))
+            results["sb3_partial"] = sb3_runs
+            _checkpoint(args, results)
+        del results["sb3_partial"]
+        results["sb3"] = sb3_summary(sb3_runs)
     sb3 = results["sb3"]
     ratio = None
     if sb3 and sb3["median_time_to_solve"] and q["median_time_to_solve"]:
         ratio = sb3["median_time_to_solve"] / q["median_time_to_solve"]
     results["ratio_time_to_solve_sb3_over_qlearn"] = ratio
     results["ratio_wall_sb3_over_qlearn"] = sb3["wall_seconds"] / q["wall_seconds"] if sb3 else None
+    _checkpoint(args, results)
 
     one = speed_run(1, size["speed_steps"], size)
     eight = speed_run(8, size["speed_steps"], size)
     speedup = eight["steps_per_s"] / one["steps_per_s"]
     results["speed"] = {"1_seed": one, "8_seeds": eight, "ratio_8_vs_1": speedup,
                         "target": TARGET_SPEEDUP_8_VS_1, "pass": speedup >= TARGET_SPEEDUP_8_VS_1}
+    _checkpoint(args, results)
 
     if args.others:
         results["others"] = {}
@@ -274,6 +298,7 @@ def measure(args) -> dict:
             results["others"][env] = qlearn_run(env, preset, 2, dict(others_size, steps=size["others_steps"]),
                                                 threshold, early_stop)
             results["others"][env]["threshold"] = threshold
+            _checkpoint(args, results)
     results["load_average_end"] = list(os.getloadavg())
     return results
 
@@ -362,9 +387,7 @@ def main(argv=None) -> int:
     if args.json == "-":
         print(json.dumps(results, indent=2))
         return 0
-    if args.json:
-        with open(args.json, "w") as out:
-            json.dump(results, out, indent=2)
+    _checkpoint(args, results)
     print_table(results)
     return 0
 
