@@ -217,7 +217,7 @@ def sb3_run(seed: int, size: dict, early_stop: bool = True) -> dict:
             "best_step": max(callback.log, key=lambda e: e["mean_return"])["step"] if callback.log else None,
             "solved": callback.solved_step is not None, "time_to_solve": callback.solved_seconds,
             "solve_step": callback.solved_step, "fresh_best_return": None if fresh is None else float(fresh),
-            "fresh_solved": fresh is not None and fresh >= THRESHOLD, "eval_log": callback.log}
+            "fresh_solved": bool(fresh is not None and fresh >= THRESHOLD), "eval_log": callback.log}
 
 
 def sb3_summary(runs: list[dict]) -> dict:
@@ -232,11 +232,16 @@ def sb3_summary(runs: list[dict]) -> dict:
             "runs": runs}
 
 
+def _plain(x):
+    """numpy scalars as Python numbers, for json."""
+    return x.item() if isinstance(x, np.generic) else str(x)
+
+
 def _checkpoint(args, results: dict) -> None:
     """Write the numbers so far to the --json PATH (a long run that is cut off keeps its parts)."""
     if args.json and args.json != "-":
         with open(args.json, "w") as out:
-            json.dump(results, out, indent=2)
+            json.dump(results, out, indent=2, default=_plain)
 
 
 def measure(args) -> dict:
@@ -385,7 +390,7 @@ def main(argv=None) -> int:
         print("Stable-Baselines3 (with torch) is not installed: skipping its part.", file=sys.stderr)
     results = measure(args)
     if args.json == "-":
-        print(json.dumps(results, indent=2))
+        print(json.dumps(results, indent=2, default=_plain))
         return 0
     _checkpoint(args, results)
     print_table(results)
