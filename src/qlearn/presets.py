@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from qlearn.agents.dqn import DQNConfig
 from qlearn.errors import QlearnError
 
 # The book's chapter 6 agent (Keras): two hidden layers of 24, Adam 1e-3, MSE, gamma 0.95, epsilon
@@ -34,11 +33,16 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "train": _BOOK_CH6["train"],
         "dqn": {**_BOOK_CH6["dqn"], "replay": True, "buffer_size": 2000, "batch_size": 32, "learning_starts": 32},
     },
+    # Tuned on this 2-core CPU (5 seeds x 2 root seeds, every seed solved: first solved between
+    # 15k and 187k steps). rl-baselines3-zoo's recipe (256-256, 128 gradient steps every 256 env
+    # steps) solved 4 of 5 here, as it does in SB3 (4 of 6); with double targets 5 of 5 but at 4x the
+    # compute; 64-64 networks collapsed on most seeds. Greedy evaluations every 2,500 steps keep each
+    # seed's best parameters, since DQN on CartPole often falls apart again after solving.
     "cartpole": {
-        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.04, "steps": 50_000, "episodes": 50_000,
-                  "eval_every": 5000},
-        "dqn": {"hidden": (64, 64), "learning_rate": 2.3e-3, "batch_size": 64, "buffer_size": 50_000,
-                "learning_starts": 1000, "train_frequency": 16, "gradient_steps": 8, "target_update": 160,
+        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.04, "steps": 200_000, "episodes": 200_000,
+                  "eval_every": 2500},
+        "dqn": {"hidden": (128, 128), "learning_rate": 1e-3, "batch_size": 128, "buffer_size": 50_000,
+                "learning_starts": 1000, "train_frequency": 4, "gradient_steps": 1, "target_update": 500,
                 "exploration_fraction": 0.16, "double": True},
     },
     "mountaincar": {
@@ -77,8 +81,6 @@ def apply_preset(config, name: str, explicit: set[str] = frozenset()):
         raise QlearnError(f"Unknown preset {name!r}; choose one of {', '.join(PRESETS)}.")
     preset = PRESETS[name]
     train_fields = {k: v for k, v in preset["train"].items() if k not in explicit}
-    base = config.dqn_config()
-    current = dataclasses.asdict(base)
     dqn_fields = {k: v for k, v in preset["dqn"].items() if k not in explicit}
-    dqn = DQNConfig(**{**current, **dqn_fields, **{k: current[k] for k in explicit if k in current}})
+    dqn = dataclasses.replace(config.dqn_config(), **dqn_fields)
     return dataclasses.replace(config, **train_fields, dqn=dqn, preset=name)
