@@ -497,6 +497,12 @@ def _lane_sharding(n_lanes: int):
     return NamedSharding(Mesh(np.array(devices), ("lanes",)), P("lanes"))
 
 
+def place_lanes(lanes: Lane) -> Lane:
+    """The lanes where the compiled programs expect them: split across the CPU devices, or as they are."""
+    sharding = _lane_sharding(int(lanes.episodes_done.shape[0]))
+    return lanes if sharding is None else jax.device_put(lanes, sharding)
+
+
 def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, params, steps: int | None = None):
     """The compiled chunk program for these lanes, with the lanes placed where it expects them."""
     n_lanes = int(lanes.episodes_done.shape[0])
@@ -673,6 +679,10 @@ def initial_lanes(config: TrainConfig, env, agents) -> Lane:
     """Every lane at the start of training: grid point major, seeds as common random numbers."""
     params = env.default_params
     keys = jax.random.split(jax.random.key(config.seed), config.seeds)
+    if getattr(agents[0], "is_deep", False) and len(agents) == 1:
+        # One compile that makes the network and the lanes together (two cost seconds more).
+        start = jax.jit(jax.vmap(lambda k: init_lane(env, agents[0], params, k, config.episodes)))
+        return start(keys)
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
     agent_states = initial_agent_states(config, env, agents)
@@ -710,15 +720,15 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
 
         return train_host(config, env, points, agents, on_chunk=on_chunk)
     params = env.default_params
-    lanes = initial_lanes(config, env, agents) if resume is None else resume
+    lanes = place_lanes(initial_lanes(config, env, agents) if resume is None else resume)
+    tracker = (SolveTracker(config, env.spec, native_returns(config, env, agents[0], params, lanes.agent), began)
+               if config.is_deep else None)
     started = time.perf_counter()
     compiled, lanes = compile_chunk(env, agents[0], config.episodes, chunk_length(config), lanes, params,
                                     config.steps)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes,
                          chunk_log=list(chunk_log or []), compile_seconds=time.perf_counter() - started,
                          train_seconds=sum(c["seconds"] for c in chunk_log or []))
-    tracker = (SolveTracker(config, env.spec, native_returns(config, env, agents[0], params), began)
-               if config.is_deep else None)
     block = block_steps(agents[0])
     previous, blocks = None, 0
     while not finished(config, result):
@@ -777,20 +787,31 @@ def solve_threshold(config: TrainConfig, spec) -> float | None:
     return config.target_return if config.target_return is not None else spec.reward_threshold
 
 
-def native_returns(config: TrainConfig, env, agent, params) -> Callable:
+def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
     """`returns(states [L]) -> [L, solve_episodes]` greedy returns of every lane on a native env:
-    one compiled, vmapped rollout program, on fresh evaluation keys at each call."""
+    one compiled, vmapped rollout program, on fresh evaluation keys at each call.
+
+    The program compiles in a background thread, started here (`states`: lanes' agent states of
+    the right shapes): XLA compiles without holding Python's lock, so on a multi-core CPU it
+    overlaps the training program's compile and first chunk instead of adding seconds after them.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
     from qlearn.evaluation import rollouts
 
     episodes = config.solve_episodes
+    n_lanes = jax.tree.leaves(states)[0].shape[0]
     lane_returns = jax.jit(jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"]))
     key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
+    keys = jax.random.split(key, n_lanes)
+    pool = ThreadPoolExecutor(max_workers=1)
+    compiling = pool.submit(lambda: lane_returns.lower(states, keys).compile())
+    pool.shutdown(wait=False)  # the thread ends when the compile does
 
     def returns(states):
         nonlocal key
         key, now = jax.random.split(key)
-        n_lanes = jax.tree.leaves(states)[0].shape[0]
-        return np.asarray(lane_returns(states, jax.random.split(now, n_lanes)))
+        return np.asarray(compiling.result()(states, jax.random.split(now, n_lanes)))
 
     return returns
 
