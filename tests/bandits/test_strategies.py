@@ -133,6 +133,37 @@ def test_beta_sampler_rbg_bits_and_small_shapes_match_scipy(candidates):
     assert st.kstest(big[:, 0], st.beta(2.0, 1.0).cdf).pvalue > 1e-3
 
 
+@pytest.mark.parametrize("a, b", [(1.0, 1.0), (1.0, 7.0), (2.5, 1.0), (6.0, 95.0), (0.2, 0.4), (0.5, 12.0),
+                                  (3000.0, 7000.0)])
+def test_beta_sampler_moments_and_ks_under_heavy_retries(a, b):
+    # 40,000 draws in one batch: at shape 1 about 2,000 candidates are rejected, far more than the
+    # retry pool, so the retry loop runs for many rounds; the draws must still be exact.
+    n = 40000
+    bits = _sampling.bits(jax.random.key(11), (6, n))
+    sampler = jax.jit(_sampling.beta_small_shapes)
+    draws = np.asarray(sampler(jnp.full(n, a), jnp.full(n, b), bits, jax.random.key(12)), np.float64)
+    assert np.all((draws >= 0) & (draws <= 1))
+    target = st.beta(a, b)
+    assert st.kstest(draws, target.cdf).pvalue > 1e-3
+    assert abs(draws.mean() - target.mean()) < 5 * target.std() / np.sqrt(n)
+    assert draws.var() == pytest.approx(target.var(), rel=0.05)
+
+
+def test_gamma_sampler_matches_scipy():
+    shapes = jnp.array([1.0, 1.7, 5.0, 40.0]); n = 20000
+    key_z, key_u = jax.random.split(jax.random.key(13))
+    z = jax.random.normal(key_z, (n, 4)); u = jax.random.uniform(key_u, (n, 4))
+    draws = np.asarray(_sampling.gamma(jnp.broadcast_to(shapes, (n, 4)), z, u, jax.random.key(14)))
+    for i in range(4):
+        assert st.kstest(draws[:, i], st.gamma(float(shapes[i])).cdf).pvalue > 1e-3
+
+
+def test_philox_uniforms_are_uniform():
+    draws = np.asarray(_sampling.uniform(jax.random.key(15), (50000,)), np.float64)
+    assert draws.min() >= 0 and draws.max() < 1
+    assert st.kstest(draws, "uniform").pvalue > 1e-3
+
+
 def test_parse_spellings_and_errors():
     assert strategies.parse("epsilon-greedy:0.2").name == "epsilon-greedy:0.2"
     assert float(strategies.parse("epsilon-greedy").init(2).params["epsilon"]) == pytest.approx(0.1)

@@ -134,3 +134,9 @@ def beta_small_shapes(a, b, bits, key):
     x, y = _gamma_pair(jnp.where(a < 1, a + 1, a), jnp.where(b < 1, b + 1, b), u[:-2], key)
     x, y = x * lift_a, y * lift_b
     return x / jnp.maximum(x + y, 1e-30)
+
+
+def uniform(key: jax.Array, shape: tuple) -> jax.Array:
+    """float32 uniforms in [0, 1) of `shape` from Philox bits (`bits`): `jax.random.uniform`
+    without Threefry's per-call loop of small kernels inside a simulation's scan on CPU."""
+    return uniform_from_bits(bits(key, shape))

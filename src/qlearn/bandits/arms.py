@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from qlearn.bandits import _sampling
 from qlearn.errors import QlearnError
 
 KINDS = ("bernoulli", "gaussian", "poisson", "exponential", "table")
@@ -30,8 +31,12 @@ KINDS = ("bernoulli", "gaussian", "poisson", "exponential", "table")
 
 # -- reward distributions (pure) -----------------------------------------------------------------
 def bernoulli_reward(key, mean):
-    """1.0 with probability `mean`, else 0.0 (a click)."""
-    return (jax.random.uniform(key, jnp.shape(mean)) < mean).astype(jnp.float32)
+    """1.0 with probability `mean`, else 0.0 (a click).
+
+    The uniforms come from Philox bits (`_sampling.bits`), not Threefry: inside a simulation's
+    scan a Threefry call is a loop of some 80 small kernels on CPU, a sixth of a Thompson step.
+    """
+    return (_sampling.uniform(key, jnp.shape(mean)) < mean).astype(jnp.float32)
 
 
 def gaussian_reward(key, mean, std=1.0):

@@ -90,6 +90,17 @@ def check_sizes(horizon: int, runs: int) -> None:
         raise QlearnError(f"runs must be a whole number >= 1, got {runs}.")
 
 
+def compiler_options() -> dict:
+    """XLA options for the simulators: on CPU, no YNNPACK library fusions.
+
+    XLA:CPU hands small reductions (argmax over arms, x^T A^-1 x of LinUCB) to YNNPACK as
+    separate kernels; for the [runs, arms] shapes of a bandit step their call overhead was
+    several times the work, and LinUCB's step ran 5 times slower with them. Set per program, so
+    the rest of qlearn keeps XLA's defaults.
+    """
+    return {"xla_cpu_experimental_ynn_fusion_type": ""} if jax.default_backend() == "cpu" else {}
+
+
 def split_runs(runs: int):
     """The device mesh that splits `runs` across CPU devices, or None to keep them on one."""
     devices = jax.local_devices()
@@ -98,6 +109,16 @@ def split_runs(runs: int):
     from jax.sharding import Mesh
 
     return Mesh(np.array(devices), ("runs",))
+
+
+def step_keys(key: jax.Array, horizon: int, n: int) -> tuple:
+    """n keys for each step t, split from fold_in(key, t): [horizon] keys each, drawn before the scan.
+
+    On CPU a Threefry call inside the scan is a five-trip loop of some 80 small kernels; drawn for
+    the whole horizon at once it is one vectorised loop, and the keys are the same.
+    """
+    keys = jax.vmap(lambda t: jax.random.split(jax.random.fold_in(key, t), n))(jnp.arange(horizon))
+    return tuple(keys[:, i] for i in range(n))
 
 
 def _one_block(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: int):
@@ -112,9 +133,9 @@ def _one_block(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: 
         zeros = jnp.zeros(runs, jnp.float32)
         carry = (states, arms_states, zeros, zeros, zeros, jnp.zeros((runs, n_arms), jnp.float32), zeros, zeros)
 
-        def step(carry, t):
+        def step(carry, xs):
+            t, (select_key, reward_key, drift_key) = xs
             states, arms_states, total, regret, lost, pulls, optimal_late, reward_late = carry
-            select_key, reward_key, drift_key = jax.random.split(jax.random.fold_in(key, t), 3)
             arm = strategy.select_many(states, select_key, t)
             reward = bandit.pull_many(arms_states, arm, reward_key, t)
             states = jax.vmap(strategy.update)(states, arm, reward)
@@ -127,7 +148,7 @@ def _one_block(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: 
                      optimal_late + late * (chosen >= best), reward_late + late * reward)
             return carry, jnp.sum(regret + best - chosen)
 
-        carry, curve = jax.lax.scan(step, carry, jnp.arange(horizon))
+        carry, curve = jax.lax.scan(step, carry, (jnp.arange(horizon), step_keys(key, horizon, 3)))
         _, arms_states, total, regret, lost, pulls, optimal_late, reward_late = carry
         best_arm = jnp.argmax(arms_states.means, -1)
         most_pulled = jnp.argmax(pulls, -1)
@@ -159,7 +180,7 @@ def compile_simulation(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int
         program = jax.jit(jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()),
                                         check_vma=False))
     started = time.perf_counter()
-    compiled = program.lower(key).compile()
+    compiled = program.lower(key).compile(compiler_options())
     return compiled, time.perf_counter() - started
 
 
