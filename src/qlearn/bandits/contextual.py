@@ -35,7 +35,7 @@ from flax import struct
 
 from qlearn import exploration
 from qlearn.bandits import _sampling
-from qlearn.bandits.simulate import SimResult, check_sizes, split_runs
+from qlearn.bandits.simulate import SimResult, check_sizes, compiler_options, split_runs, step_keys
 from qlearn.errors import QlearnError
 
 DEVICES = ("mobile", "desktop", "tablet")
@@ -81,7 +81,7 @@ class AdClickSimulator:
 
     def contexts(self, key: jax.Array, n: int) -> jax.Array:
         """[n, 11] feature vectors of n random users."""
-        u = jax.random.uniform(key, (3, n))
+        u = _sampling.uniform(key, (3, n))
         device = _category(u[0], self.device_probs)
         age = _category(u[1], self.age_probs)
         clicks = _category(u[2], self.clicks_probs)
@@ -189,26 +189,36 @@ def linear_update(state: LinearState, x, arm, reward) -> LinearState:
     """Sherman-Morrison: A_a^-1 -= (A_a^-1 x)(A_a^-1 x)^T / (1 + x^T A_a^-1 x); b_a += r x.
 
     Only the pulled arm changes: its A_a^-1 x, its rank-1 update and its theta = A_a^-1 b_a are
-    computed for that arm alone (the other arms' theta are unchanged), not for every arm.
+    computed for that arm alone. The products are written as elementwise products summed over
+    the rows of the (symmetric) matrix, and the pulled arm's new values are put back by a select
+    over every arm: on CPU, XLA turned `@` on a vmapped batch of 11 x 11 matrices into hundreds of
+    tiny matrix products (most of a step's time), and a sum along rows of 11 contiguous numbers is
+    vectorised where a sum along columns is not.
     """
-    a_inv_arm = state.a_inv[arm]
-    a_inv_x = a_inv_arm @ x  # A_a^-1 is symmetric
-    a_inv_arm = a_inv_arm - jnp.outer(a_inv_x, a_inv_x) / (1.0 + a_inv_x @ x)
-    b_arm = state.b[arm] + reward * x
-    return state.replace(a_inv=state.a_inv.at[arm].set(a_inv_arm), b=state.b.at[arm].set(b_arm),
-                         theta=state.theta.at[arm].set(a_inv_arm @ b_arm))
+    pulled = jnp.arange(state.b.shape[-2]) == arm  # [A]
+    a_inv_arm, b_arm = state.a_inv[arm], state.b[arm] + reward * x
+    a_inv_x = jnp.sum(a_inv_arm * x[:, None], 0)  # A^-1 x, as x^T A^-1 (A^-1 is symmetric)
+    a_inv_arm = a_inv_arm - a_inv_x[:, None] * a_inv_x[None, :] / (1.0 + jnp.sum(a_inv_x * x))
+    theta_arm = jnp.sum(a_inv_arm * b_arm[:, None], 0)
+    return state.replace(a_inv=jnp.where(pulled[:, None, None], a_inv_arm, state.a_inv),
+                         b=jnp.where(pulled[:, None], b_arm, state.b),
+                         theta=jnp.where(pulled[:, None], theta_arm, state.theta))
 
 
 def _linear_stats(state: LinearState, x):
-    """[..., A] predicted reward theta_a . x and its variance x^T A_a^-1 x."""
-    mean = jnp.einsum("...ad,...d->...a", state.theta, x)
-    variance = jnp.einsum("...d,...ade,...e->...a", x, state.a_inv, x)
-    return mean, jnp.maximum(variance, 0.0)
+    """[..., A] predicted reward theta_a . x and its variance x^T A_a^-1 x.
+
+    x^T A_a^-1 is summed over the matrix's rows, along contiguous numbers (see `linear_update`).
+    """
+    x_arms = jnp.expand_dims(x, -2)  # [..., 1, d]
+    mean = jnp.sum(state.theta * x_arms, -1)
+    x_a_inv = jnp.sum(state.a_inv * jnp.expand_dims(x_arms, -1), -2)  # [..., A, d]
+    return mean, jnp.maximum(jnp.sum(x_a_inv * x_arms, -1), 0.0)
 
 
 def _argmax_random_ties(scores, key):
     """argmax over the last axis, ties at random (a fresh model scores every arm alike)."""
-    jitter = jax.random.uniform(key, scores.shape) * 1e-6
+    jitter = _sampling.uniform(key, scores.shape) * 1e-6
     return jnp.argmax(scores + jitter, -1).astype(jnp.int32)
 
 
@@ -341,14 +351,14 @@ def _block(env: AdClickSimulator, strategy: ContextualStrategy, horizon: int, ru
         states = jax.vmap(lambda _: strategy.init(n_arms, env.n_features))(jnp.arange(runs))
         zeros = jnp.zeros(runs, jnp.float32)
 
-        def step(carry, t):
+        def step(carry, xs):
+            t, (context_key, select_key, reward_key) = xs
             states, total, regret, pulls, optimal_late, reward_late = carry
-            context_key, select_key, reward_key = jax.random.split(jax.random.fold_in(key, t), 3)
             xs = env.contexts(context_key, runs)
             click_probs = env.click_probs(xs)
             arm = strategy.select_many(states, xs, select_key, t)
             chosen = jnp.take_along_axis(click_probs, arm[:, None], -1)[:, 0]
-            reward = (jax.random.uniform(reward_key, (runs,)) < chosen).astype(jnp.float32)
+            reward = (_sampling.uniform(reward_key, (runs,)) < chosen).astype(jnp.float32)
             states = jax.vmap(strategy.update)(states, xs, arm, reward)
             best = click_probs.max(-1)
             late = (t >= horizon - 100).astype(jnp.float32)
@@ -357,7 +367,7 @@ def _block(env: AdClickSimulator, strategy: ContextualStrategy, horizon: int, ru
             return carry, jnp.sum(regret + best - chosen)
 
         carry = (states, zeros, zeros, jnp.zeros((runs, n_arms)), zeros, zeros)
-        (_, total, regret, pulls, optimal_late, reward_late), curve = jax.lax.scan(step, carry, jnp.arange(horizon))
+        (_, total, regret, pulls, optimal_late, reward_late), curve = jax.lax.scan(step, carry, (jnp.arange(horizon), step_keys(key, horizon, 3)))
         window = min(100, horizon)
         per_run = dict(total_reward=total, pseudo_regret=regret, pulls=pulls,
                        optimal_last100=optimal_late / window, reward_last100=reward_late / window)
@@ -382,7 +392,7 @@ def simulate(env: AdClickSimulator, strategy: ContextualStrategy, horizon: int, 
         block = _block(env, strategy, horizon, runs // mesh.size, True)
         program = jax.jit(jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()), check_vma=False))
     started = time.perf_counter()
-    compiled = program.lower(key).compile()
+    compiled = program.lower(key).compile(compiler_options())
     compile_seconds = time.perf_counter() - started
     started = time.perf_counter()
     per_run, curve = jax.block_until_ready(compiled(key))
