@@ -95,8 +95,8 @@ def compiler_options() -> dict:
 
     XLA:CPU hands small reductions (argmax over arms, x^T A^-1 x of LinUCB) to YNNPACK as
     separate kernels; for the [runs, arms] shapes of a bandit step their call overhead was
-    several times the work, and LinUCB's step ran 5 times slower with them. Set per program, so
-    the rest of qlearn keeps XLA's defaults.
+    several times the work (a 500-run LinUCB step: 760 us of CPU with them, 125 us without).
+    Set per program, so the rest of qlearn keeps XLA's defaults.
     """
     return {"xla_cpu_experimental_ynn_fusion_type": ""} if jax.default_backend() == "cpu" else {}
 
