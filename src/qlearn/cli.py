@@ -314,17 +314,17 @@ def train_command(
     env: str = typer.Argument(..., help="Environment id, e.g. Taxi-v4, FrozenLake-v1, CliffWalking-v1, CartPole-v1."),
     algo: str = typer.Option("q-learning", help="q-learning, sarsa, expected-sarsa, double-q, random, "
                                                 "q-network or dqn."),
-    episodes: Optional[int] = typer.Option(None, help="Episodes each seed trains for [default: 10000; deep "
-                                                      "agents: until --steps]."),
+    episodes: Optional[int] = typer.Option(None, help="Episodes each seed trains for (default 10000; deep "
+                                                      "agents: until --steps)."),
     seeds: int = typer.Option(4, help="Independent seeds, trained side by side."),
     seed: int = typer.Option(0, help="Root random seed."),
     alpha: str = typer.Option("0.1", help="Learning rate in [0, 1]; a comma list trains a grid."),
-    gamma: Optional[str] = typer.Option(None, help="Discount in [0, 1]; a comma list trains a grid [default: 0.9; "
-                                                   "dqn 0.99]."),
+    gamma: Optional[str] = typer.Option(None, help="Discount in [0, 1]; a comma list trains a grid (default 0.9; "
+                                                   "dqn 0.99)."),
     epsilon: Optional[str] = typer.Option(None, help="Exploration rate in [0, 1] (the start value with "
-                                                     "--epsilon-decay) [default: 0.1; dqn 1.0 falling linearly]."),
+                                                     "--epsilon-decay) (default 0.1; dqn 1.0 falling linearly)."),
     epsilon_decay: Optional[str] = typer.Option(None, help="Multiply epsilon by this once per episode (e.g. 0.999)."),
-    epsilon_min: Optional[float] = typer.Option(None, help="Floor for a decaying epsilon [default: 0; dqn 0.05]."),
+    epsilon_min: Optional[float] = typer.Option(None, help="Floor for a decaying epsilon (default 0; dqn 0.05)."),
     exploration: str = typer.Option("epsilon-greedy", help="epsilon-greedy, boltzmann or greedy."),
     temperature: float = typer.Option(1.0, help="Boltzmann temperature."),
     initial_q: float = typer.Option(0.0, help="Initial Q-value (0 as in the book; higher is optimistic)."),
@@ -343,7 +343,7 @@ def train_command(
     discrete_actions: Optional[int] = typer.Option(None, help="Evenly spaced levels of a continuous action "
                                                               "(e.g. 5 for Pendulum).", rich_help_panel="Environment wrappers"),
     preset: Optional[str] = typer.Option(None, help="book-ch6, book-ch6-replay, cartpole, mountaincar, acrobot "
-                                                    "[default for dqn: the env's tuned preset].", rich_help_panel=PANEL),
+                                                    "(default for dqn: the env's tuned preset).", rich_help_panel=PANEL),
     steps: Optional[int] = typer.Option(None, help="Env steps each seed trains for.", rich_help_panel=PANEL),
     hidden: Optional[str] = typer.Option(None, help="Hidden layer sizes, e.g. 64,64.", rich_help_panel=PANEL),
     learning_rate: Optional[float] = typer.Option(None, help="Optimiser step size (> 0).", rich_help_panel=PANEL),
@@ -507,8 +507,8 @@ def watch(
     lane: int = typer.Option(0, help="Which seed (lane) of the run plays."),
     seed: int = typer.Option(0, help="Random seed of the episodes."),
     delay: float = typer.Option(0.3, help="Seconds between frames in the terminal."),
-    max_steps: Optional[int] = typer.Option(None, help="Stop an episode after this many steps [default: the "
-                                                       "env's time limit]."),
+    max_steps: Optional[int] = typer.Option(None, help="Stop an episode after this many steps (default: the "
+                                                       "env's time limit)."),
     gif: Optional[Path] = typer.Option(None, help="Write the episodes as an animated GIF here instead."),
     mp4: Optional[Path] = typer.Option(None, help="Write the episodes as an MP4 video here instead "
                                                   "(pip install 'qlearn[video]')."),
