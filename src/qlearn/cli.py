@@ -286,7 +286,8 @@ def quickstart(
                   f"  qlearn watch {summary['run_dir']}          play the learned policy\n"
                   f"  qlearn train Taxi-v4 --algo sarsa --seeds 8   another rule, more seeds\n"
                   f"  qlearn train FrozenLake-v1 --episodes 20000 --gamma 0.99\n"
-                  f"  qlearn optimal FrozenLake8x8-v1          the true optimum by value iteration")
+                  f"  qlearn optimal FrozenLake8x8-v1          the true optimum by value iteration\n"
+                  f"  qlearn train CartPole-v1 --algo dqn      a DQN, 4 seeds at once, until solved")
 
 
 def _print_timing(summary: dict[str, Any]) -> None:
