@@ -19,9 +19,10 @@ import jax
 import jax.numpy as jnp
 
 from qlearn.agents import Transition
+from qlearn.envs.core import NO_TIME_LIMIT
 
-# Used as "no step budget" (int32 counters).
-NO_STEP_LIMIT = 2**31 - 1
+# "No step budget": the largest int32 step counter, as for "no time limit".
+NO_STEP_LIMIT = NO_TIME_LIMIT
 
 
 def steps_per_iteration(agent) -> int:
@@ -38,6 +39,33 @@ def is_active(lane, episodes: int, steps: int | None):
     """bool: the lane still has budget (episodes and env steps)."""
     limit = NO_STEP_LIMIT if steps is None else steps
     return (lane.episodes_done < episodes) & (lane.agent.step < limit)
+
+
+def episode_bookkeeping(totals, mask, reward, penalty, terminated, truncated, success, finished, done):
+    """A step's share of the episode metrics, for one env ([3] totals) or several ([E, 3]).
+
+    Returns `(totals, row)`: the running return, length and penalties to carry on (zeroed where
+    the episode ended), and the METRIC_COLUMNS of the episode so far followed by whether it
+    ended here in an active lane ([7] or [E, 7]; `training.record_block` files the ended rows).
+    """
+    step_totals = jnp.stack([reward, jnp.ones_like(reward), penalty.astype(jnp.float32)], axis=-1)
+    totals = totals + jnp.expand_dims(mask, -1) * step_totals
+    row = jnp.stack([totals[..., 0], totals[..., 1], terminated, truncated, totals[..., 2], success, finished],
+                    axis=-1).astype(jnp.float32)
+    return totals * jnp.expand_dims(1.0 - done.astype(jnp.float32), -1), row
+
+
+def learn_round(agent, state, active, update_noise=None):
+    """One lane's learning after an iteration's env steps: the target update, then
+    `gradient_steps` gradient steps, held back unless `active`.
+
+    `update_noise` [G, agent.update_noise_size] are the uniforms each step samples its batch
+    with; None (the host loop) lets each step draw them from the state's key.
+    """
+    state = agent.update_target(state)
+    if update_noise is None:
+        return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
+    return jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), state, update_noise)[0]
 
 
 def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
@@ -65,21 +93,16 @@ def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
                                 terminated=terminated, truncated=truncated,
                                 next_action=jnp.full(n_envs, -1, jnp.int32), mask=mask)
         agent_state = agent.observe(lane.agent, transition)
-        step_totals = jnp.stack([reward, jnp.ones(n_envs), info["penalty"].astype(jnp.float32)], axis=-1)
-        totals = lane.episode_totals + mask[:, None] * step_totals
-        finished = active & done
-        rows = jnp.stack([totals[:, 0], totals[:, 1], terminated, truncated, totals[:, 2], info["success"],
-                          finished], axis=-1).astype(jnp.float32)
+        totals, rows = episode_bookkeeping(lane.episode_totals, mask, reward, info["penalty"], terminated,
+                                           truncated, info["success"], active & done, done)
         lane = lane.replace(agent=agent_state, env_state=env_state, obs=next_obs, action=action,
-                            episode_totals=totals * (1.0 - done.astype(jnp.float32))[:, None])
+                            episode_totals=totals)
         return lane, rows
 
     def iteration(lane, noise, reset_states, update_noise, params):
         active = is_active(lane, episodes, steps)  # learns after the steps it was active for
         lane, rows = jax.lax.scan(lambda ln, xs: one_env_step(ln, *xs, params), lane, (noise, reset_states))
-        agent_state = agent.update_target(lane.agent)
-        agent_state, _ = jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), agent_state, update_noise)
-        return lane.replace(agent=agent_state), rows
+        return lane.replace(agent=learn_round(agent, lane.agent, active, update_noise)), rows
 
     return iteration
 

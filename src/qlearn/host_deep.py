@@ -24,16 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.agents import Transition
-from qlearn.deep_step import NO_STEP_LIMIT
+from qlearn.deep_step import NO_STEP_LIMIT, learn_round
 from qlearn.host import _chunk_entry, batched_act, final_obs, host_rollouts, lane_envs, obs_array, step_flags, vector_env
 from qlearn.training import METRIC_COLUMNS, Lane, SolveTracker, TrainResult, chunk_length, initial_agent_states
-
-
-def learn_round(agent, state, active):
-    """One lane's learning after an iteration's env steps: target update, then `gradient_steps`
-    gradient steps, all held back unless `active` (bool: the lane had budget when the iteration began)."""
-    state = agent.update_target(state)
-    return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
 
 
 def make_host_step(agent) -> Callable:

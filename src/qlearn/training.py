@@ -319,16 +319,11 @@ def make_step(env, agent, episodes: int) -> Callable:
             agent_state = agent.learn(lane.agent, transition, u_agent[-1])
             next_action = agent.act(agent_state, next_obs, u_agent[0])
 
-        step_totals = jnp.stack([reward, jnp.float32(1.0), info["penalty"].astype(jnp.float32)])
-        totals = lane.episode_totals + mask * step_totals
-        finished = active & done
-        # METRIC_COLUMNS, then whether the episode ended here (the last column, read by record_block).
-        row = jnp.stack([totals[0], totals[1], terminated, truncated, totals[2], info["success"],
-                         finished]).astype(jnp.float32)
+        totals, row = deep_step.episode_bookkeeping(lane.episode_totals, mask, reward, info["penalty"], terminated,
+                                                    truncated, info["success"], active & done, done)
         lane = Lane(
             agent=agent_state, env_state=env_state, obs=next_obs, action=next_action,
-            episode_totals=totals * (1.0 - done.astype(jnp.float32)),
-            metrics=lane.metrics, key_data=lane.key_data,
+            episode_totals=totals, metrics=lane.metrics, key_data=lane.key_data,
         )
         return lane, row
 

@@ -324,9 +324,9 @@ class DQNAgent:
         `u` [update_noise_size] are the uniforms that pick the batch; None draws them from the
         state's own key (slower: random bits generated inside the step).
         """
-        key = jax.random.wrap_key_data(state.key_data)
         if u is None and self.update_noise_size:
-            key, sample_key = jax.random.split(key)
+            key, sample_key = jax.random.split(jax.random.wrap_key_data(state.key_data))
+            state = state.replace(key_data=jax.random.key_data(key))
             u = jax.random.uniform(sample_key, (self.update_noise_size,))
         batch, index, weights = self._batch(state, u)
         target_params = state.target_params if self.config.target_update > 0 else state.params
@@ -350,7 +350,7 @@ class DQNAgent:
         if self.config.prioritized:
             selected["buffer"] = replay_lib.replay_update_priorities(
                 state.buffer, index, td_error, self.config.per_alpha, ready=ready)
-        return state.replace(**selected, key_data=jax.random.key_data(key))
+        return state.replace(**selected)
 
     def update_target(self, state: DQNState) -> DQNState:
         """Move the target network toward the online one once `target_update` env steps passed."""
@@ -383,11 +383,3 @@ class DQNAgent:
             return jnp.float32(self.config.per_beta)
         fraction = jnp.clip(state.step / self.steps, 0.0, 1.0)
         return self.config.per_beta + (1.0 - self.config.per_beta) * fraction
-
-    def learn(self, state: DQNState, t: Transition, u=0.0) -> DQNState:
-        """observe + update + target for a single (unbatched) transition: the tabular protocol."""
-        del u
-        batched = jax.tree.map(lambda x: jnp.asarray(x)[None], t)
-        state = self.observe(state, batched)
-        state = self.update(state, t.mask > 0)  # draws its batch from the state's key
-        return self.update_target(state)
