@@ -152,4 +152,7 @@ def test_probabilities_cached_between_updates_equal_fresh_ones():
     np.testing.assert_array_equal(a.kept, b.kept)
     thompson = offline.run_policy(log, offline.from_strategy(strategies.thompson()), jax.random.key(4))
     changed = np.any(thompson.probs[1:] != thompson.probs[:-1], axis=1)
-    assert np.array_equal(changed, thompson.kept[:-1])  # new probabilities exactly after each kept round
+    kept = thompson.kept[:-1]
+    assert not np.any(changed & ~kept)  # probabilities are recomputed only after a kept round
+    # ... and then differ: 1,000 fresh posterior draws can repeat the old counts only by chance
+    assert changed[kept].mean() > 0.95

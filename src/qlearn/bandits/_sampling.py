@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 POOL = 64  # fresh candidates per retry round, shared by all rejected elements of the batch
 
@@ -38,11 +39,15 @@ def uniform_from_bits(bits: jax.Array) -> jax.Array:
     return jax.lax.bitcast_convert_type((bits >> 9) | jnp.uint32(0x3F800000), jnp.float32) - 1.0
 
 
-def normal_pair(u1: jax.Array, u2: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Two independent standard normals from two uniforms in [0, 1) (Box-Muller)."""
-    radius = jnp.sqrt(-2.0 * jnp.log1p(-u1))  # 1 - u1 lies in (0, 1]
-    angle = 2.0 * jnp.pi * u2
-    return radius * jnp.cos(angle), radius * jnp.sin(angle)
+def normal_from_uniform(u: jax.Array) -> jax.Array:
+    """Standard normals from uniforms in [0, 1) by the inverse CDF, sqrt(2) * erfinv(2u - 1).
+
+    The argument is shifted half a step, to the open interval (-1, 1) and symmetric about 0, as
+    `jax.random.normal` does. Box-Muller (a log, a square root, a cosine and a sine per pair) was
+    a third of a Thompson step here: XLA:CPU calls libm's scalar sinf and cosf one element at a
+    time, while erfinv is a vectorised polynomial and a log.
+    """
+    return np.float32(np.sqrt(2.0)) * jax.lax.erf_inv(2.0 * u - np.float32(1.0 - 2.0**-23))
 
 
 def _marsaglia_tsang(shape, z, u):
@@ -104,9 +109,8 @@ def beta(a: jax.Array, b: jax.Array, bits: jax.Array, key: jax.Array) -> jax.Arr
     Args:
         a, b: [...] float32 parameters, each >= 1.
         bits: [4K, ...] uint32 random bits, word-major (a short trailing axis is slow on CPU), four
-            words per candidate: the normals of X's and Y's k-th candidates come from one
-            Box-Muller pair, their acceptance uniforms from the other two words. The first
-            accepted of the K candidates is taken (K = 2 makes the retry loop rare).
+            words per candidate: the normals of X's and Y's k-th candidates, then their
+            acceptance uniforms. The first accepted of the K candidates is taken.
         key: PRNG key of the retry pool.
     """
     x, y = _gamma_pair(a, b, uniform_from_bits(bits), key)
@@ -115,11 +119,11 @@ def beta(a: jax.Array, b: jax.Array, bits: jax.Array, key: jax.Array) -> jax.Arr
 
 def _gamma_pair(a, b, u, key):
     """Gamma(a) and Gamma(b) draws from uniforms u [4K, ...], four words per candidate."""
-    pairs = [normal_pair(u[4 * k], u[4 * k + 1]) for k in range(u.shape[0] // 4)]
-    z_a = [p[0] for p in pairs]
-    z_b = [p[1] for p in pairs]
-    u_a = [u[4 * k + 2] for k in range(len(pairs))]
-    u_b = [u[4 * k + 3] for k in range(len(pairs))]
+    candidates = range(u.shape[0] // 4)
+    z_a = [normal_from_uniform(u[4 * k]) for k in candidates]
+    z_b = [normal_from_uniform(u[4 * k + 1]) for k in candidates]
+    u_a = [u[4 * k + 2] for k in candidates]
+    u_b = [u[4 * k + 3] for k in candidates]
     return gamma(a, z_a, u_a, jax.random.fold_in(key, 0)), gamma(b, z_b, u_b, jax.random.fold_in(key, 1))
 
 
@@ -140,3 +144,13 @@ def uniform(key: jax.Array, shape: tuple) -> jax.Array:
     """float32 uniforms in [0, 1) of `shape` from Philox bits (`bits`): `jax.random.uniform`
     without Threefry's per-call loop of small kernels inside a simulation's scan on CPU."""
     return uniform_from_bits(bits(key, shape))
+
+
+def draw_beta(key: jax.Array, a: jax.Array, b: jax.Array, batch_shape: tuple = (),
+              small_shapes: bool = False) -> jax.Array:
+    """[*batch_shape, ...] exact Beta(a, b) draws (a, b: [...]; each >= 1 unless `small_shapes`)."""
+    shape = (*batch_shape, *jnp.broadcast_shapes(jnp.shape(a), jnp.shape(b)))
+    bits_key, retry_key = jax.random.split(key)
+    block = bits(bits_key, (4 * CANDIDATES + (2 if small_shapes else 0), *shape))
+    sampler = beta_small_shapes if small_shapes else beta
+    return sampler(jnp.broadcast_to(a, shape), jnp.broadcast_to(b, shape), block, retry_key)

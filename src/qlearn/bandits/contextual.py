@@ -287,9 +287,7 @@ def segment_thompson(segment_fn: Callable = segment_of, n_segments: int = N_SEGM
         sums = jnp.take_along_axis(state.sums, segment_fn(x)[..., None, None], -2)[..., 0, :] \
             if state.sums.ndim == 3 else state.sums[segment_fn(x)]
         a, b = 1.0 + sums, 1.0 + jnp.maximum(row - sums, 0.0)
-        bits_key, retry_key = jax.random.split(key)
-        bits = jax.random.bits(bits_key, (4, *shape, *a.shape), jnp.uint32)
-        return _sampling.beta(jnp.broadcast_to(a, bits.shape[1:]), jnp.broadcast_to(b, bits.shape[1:]), bits, retry_key)
+        return _sampling.draw_beta(key, a, b, shape)
 
     select, batch_select, probs = _posterior_sampling(draw)
 

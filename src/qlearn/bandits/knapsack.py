@@ -44,9 +44,7 @@ def thompson_per_cost(costs: Sequence[float]) -> Strategy:
 
     def select(state, key, t):
         a, b = strategies_lib._beta_posterior(state)
-        bits_key, retry_key = jax.random.split(key)
-        bits = jax.random.bits(bits_key, (4, *a.shape), jnp.uint32)
-        theta = strategies_lib._sampling.beta(a, b, bits, retry_key)
+        theta = strategies_lib._sampling.draw_beta(key, a, b)
         return jnp.argmax(theta * inverse_cost, -1).astype(jnp.int32)
 
     def probs(state, t, key):

@@ -326,14 +326,9 @@ def _beta_posterior(state: ArmState):
 
 def _thompson_strategy(name, params, update, small_shapes: bool) -> Strategy:
     """Beta-Bernoulli Thompson sampling: pull the arm whose posterior draw is largest."""
-    words = 4 * _sampling.CANDIDATES + (2 if small_shapes else 0)
-    sampler = _sampling.beta_small_shapes if small_shapes else _sampling.beta
-
     def draw(states, key, batch_shape):
         a, b = _beta_posterior(states)
-        bits_key, retry_key = jax.random.split(key)
-        bits = _sampling.bits(bits_key, (words, *batch_shape, *a.shape))
-        return sampler(jnp.broadcast_to(a, bits.shape[1:]), jnp.broadcast_to(b, bits.shape[1:]), bits, retry_key)
+        return _sampling.draw_beta(key, a, b, batch_shape, small_shapes)
 
     def select(state, key, t):
         return jnp.argmax(draw(state, key, ())).astype(jnp.int32)
