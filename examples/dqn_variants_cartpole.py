@@ -1,8 +1,9 @@
 """DQN, double DQN, dueling DQN and both together on CartPole-v1, across seeds, with sound statistics.
 
-Every variant starts from qlearn's tuned "cartpole" preset (64-64 MLP, Adam 2.3e-3, batch 64,
-replay 50,000, 8 gradient steps every 16 env steps, target network every 160 steps, Huber loss,
-epsilon 1.0 -> 0.04 over the first 16% of the steps) and changes only its two variant flags:
+Every variant starts from qlearn's tuned "cartpole" preset (64-64 MLP, Adam 2e-3, batch 64,
+replay 50,000, one gradient step every 4 env steps, target network every 500 steps, three-step
+returns, Huber loss, epsilon 1.0 -> 0.04 over the first 16% of the steps) and changes only its two
+variant flags:
 
 - DQN: the target r + gamma max_a' Q_target(s', a');
 - double DQN (van Hasselt et al. 2016): the online network picks a', the target network values it,
@@ -12,17 +13,17 @@ epsilon 1.0 -> 0.04 over the first 16% of the steps) and changes only its two va
 - double + dueling.
 
 For each variant this prints the best greedy policy's mean return per seed (qlearn keeps each
-seed's best parameters from greedy checks of 100 episodes every 5,000 env steps; `qlearn.evaluate`
+seed's best parameters from greedy checks of 100 episodes every 2,500 env steps; `qlearn.evaluate`
 plays them on 100 fresh episodes), their mean and IQM with 95% stratified-bootstrap intervals
 (`qlearn.analysis.stats`), the fraction of seeds solved (Gymnasium's mean return >= 475), the env
 steps to the first solved check, and the probability that a seed of the variant beats a seed of
 plain DQN. The online return per episode (IQM over seeds, 50-episode moving average, 95% band) is
 saved as a plot (`--plot FILE`, default dqn_variants_cartpole.png).
 
-The preset's budget is 50,000 env steps per seed; to keep the full run (4 variants x 5 seeds) near
-five minutes on a 2-core CPU it trains `--steps 25000` (exploration then ends after 4,000 steps);
-pass `--steps 50000` for the preset's own budget. With 5 seeds the intervals are wide: read them
-before reading a ranking.
+Each variant trains the preset's budget, 100,000 env steps per seed, and stops once every seed is
+solved (the double-DQN preset itself solved 25 of 25 seeds by 56,000 steps); the full run takes a
+few minutes on a 2-core CPU. With 5 seeds the intervals are wide: read them before reading a
+ranking.
 
     python examples/dqn_variants_cartpole.py [--quick] [--steps N] [--plot FILE]
 """
@@ -36,7 +37,7 @@ import qlearn  # (before jax: splits lanes across CPU cores)
 import numpy as np
 
 from qlearn.analysis import plots, stats
-from qlearn.presets import apply_preset
+from qlearn.presets import PRESETS, apply_preset
 from qlearn.training import TrainConfig, train
 
 VARIANTS = {
@@ -49,23 +50,26 @@ SOLVED = 475.0
 WINDOW = 50
 
 
-def run_variant(flags: dict, seeds: int, steps: int):
-    """Train the cartpole preset with `flags` on `seeds` seeds for `steps` env steps; (result, report)."""
+def run_variant(flags: dict, seeds: int, steps: int | None):
+    """Train the cartpole preset with `flags` on `seeds` seeds (`steps`: env steps per seed, None
+    for the preset's budget); (result, report)."""
     config = apply_preset(TrainConfig(env="CartPole-v1", algo="dqn", seeds=seeds), "cartpole")
-    result = train(config, steps=steps, episodes=steps, **flags)
+    budget = {} if steps is None else {"steps": steps, "episodes": steps}
+    result = train(config, **budget, **flags)
     return result, qlearn.evaluate(result, episodes=100)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 seeds, 4,000 steps (a smoke test)")
-    parser.add_argument("--steps", type=int, default=None, help="env steps per seed (default 25,000)")
+    parser.add_argument("--steps", type=int, default=None, help="env steps per seed (default: the preset's 100,000)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds per variant (default 5)")
     parser.add_argument("--plot", default="dqn_variants_cartpole.png", help="PNG file for the learning curves")
     args = parser.parse_args(argv)
     seeds = args.seeds or (2 if args.quick else 5)
-    steps = args.steps or (4000 if args.quick else 25_000)
-    print(f"CartPole-v1, preset 'cartpole', {seeds} seeds x {steps:,} env steps per variant")
+    steps = args.steps or (4000 if args.quick else None)
+    budget = f"{steps:,}" if steps else f"{PRESETS['cartpole']['train']['steps']:,} (the preset's budget)"
+    print(f"CartPole-v1, preset 'cartpole', {seeds} seeds x {budget} env steps per variant, stopping once all are solved")
 
     returns, curves, lines = {}, {}, []
     for name, flags in VARIANTS.items():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -70,7 +71,10 @@ def test_ch04_cliff_sarsa_vs_q(tmp_path):
 
 
 def test_ch06_dqn_cartpole_keras(tmp_path):
-    pytest.importorskip("keras")  # the qlearn[keras] extra
+    # The qlearn[keras] extra. Only look for it: importing keras here would pick its TensorFlow
+    # backend (the example sets KERAS_BACKEND=jax in its own process).
+    if importlib.util.find_spec("keras") is None:
+        pytest.skip("keras is not installed (the qlearn[keras] extra)")
     plot = tmp_path / "curves.png"
     out = run_example("ch06_dqn_cartpole_keras.py", "--plot", str(plot), cwd=tmp_path)
     assert "Chapter 6 DQN (Keras" in out and "JAX backend" in out

@@ -148,6 +148,16 @@ def test_same_seed_same_numbers_different_seed_different(short_run):
     assert not np.array_equal(np.asarray(short_run.lanes.metrics[0]), np.asarray(short_run.lanes.metrics[1]))
 
 
+def test_lanes_that_do_not_divide_across_devices_train_as_if_they_did():
+    # 3 seeds on 2 CPU devices run padded to 4 lanes (the padding's results are dropped); seeds
+    # are common random numbers, so they must equal the first 3 lanes of an evenly split 4-seed run.
+    three, four = train(**{**SHORT, "seeds": 3}), train(**{**SHORT, "seeds": 4})
+    assert three.n_lanes == 3
+    np.testing.assert_array_equal(np.asarray(three.lanes.metrics), np.asarray(four.lanes.metrics[:3]))
+    np.testing.assert_array_equal(np.asarray(three.agent_states.q), np.asarray(four.agent_states.q[:3]))
+    np.testing.assert_array_equal(three.episodes_done, 200)
+
+
 @pytest.mark.slow
 def test_grid_lanes_carry_their_point_and_match_training_it_alone(short_run):
     grid = train(**{**SHORT, "alpha": [0.1, 0.5], "gamma": [0.9, 0.99]})

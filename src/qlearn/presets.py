@@ -33,17 +33,20 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "train": _BOOK_CH6["train"],
         "dqn": {**_BOOK_CH6["dqn"], "replay": True, "buffer_size": 2000, "batch_size": 32, "learning_starts": 32},
     },
-    # Tuned on this 2-core CPU (5 seeds x 2 root seeds, every seed solved: first solved between
-    # 15k and 187k steps). rl-baselines3-zoo's recipe (256-256, 128 gradient steps every 256 env
-    # steps) solved 4 of 5 here, as it does in SB3 (4 of 6); with double targets 5 of 5 but at 4x the
-    # compute; 64-64 networks collapsed on most seeds. Greedy evaluations every 2,500 steps keep each
+    # Tuned on this 2-core CPU: 5 seeds x 5 root seeds, all 25 solved (fresh greedy mean >= 475 on
+    # 100 episodes), first solved between 10k and 56k env steps, 13-16 s of `train` per 5 seeds.
+    # Three-step returns made the difference: without them the same network missed 1 seed in 5, and
+    # the previous preset (128-128, 4x the compute per gradient step, Adam 1e-3) needed up to 90k
+    # steps and missed 1 in 5 on this budget. rl-baselines3-zoo's recipe (256-256, 128 gradient
+    # steps every 256 env steps, target every 10) solved 4 of 5 here, as it does in SB3 (4 of 6),
+    # and its schedule on 64-64 solved 3 of 5. Greedy evaluations every 2,500 steps keep each
     # seed's best parameters, since DQN on CartPole often falls apart again after solving.
     "cartpole": {
-        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.04, "steps": 200_000, "episodes": 200_000,
+        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.04, "steps": 100_000, "episodes": 100_000,
                   "eval_every": 2500},
-        "dqn": {"hidden": (128, 128), "learning_rate": 1e-3, "batch_size": 128, "buffer_size": 50_000,
+        "dqn": {"hidden": (64, 64), "learning_rate": 2e-3, "batch_size": 64, "buffer_size": 50_000,
                 "learning_starts": 1000, "train_frequency": 4, "gradient_steps": 1, "target_update": 500,
-                "exploration_fraction": 0.16, "double": True},
+                "exploration_fraction": 0.16, "double": True, "n_step": 3},
     },
     "mountaincar": {
         "train": {"gamma": 0.98, "epsilon": 1.0, "epsilon_min": 0.07, "steps": 120_000, "episodes": 120_000,

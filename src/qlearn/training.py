@@ -482,14 +482,30 @@ def blocks_for_next_chunk(config: TrainConfig, done: np.ndarray, before: np.ndar
     return int(np.clip(np.ceil(needed / block), 1, full))
 
 
-def _lane_sharding(n_lanes: int):
-    """The sharding that splits lanes across CPU devices, or None to keep them on one."""
-    devices = jax.local_devices()
-    if len(devices) < 2 or n_lanes % len(devices) or devices[0].platform != "cpu":
-        return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+def _lane_split(n_lanes: int):
+    """(the mesh that splits lanes across the CPU devices, or None; lanes of padding per chunk).
 
-    return NamedSharding(Mesh(np.array(devices), ("lanes",)), P("lanes"))
+    Lanes split evenly across the devices; a count that does not divide (5 seeds on 2 cores) is
+    padded with copies of the first lanes inside the chunk program, whose results are dropped.
+    One device running all 5 seeds of a DQN took 2.2x as long per step as two devices running 3
+    each. A single lane stays on one device: padding it would only duplicate its work.
+    """
+    devices = jax.local_devices()
+    if len(devices) < 2 or n_lanes < 2 or devices[0].platform != "cpu":
+        return None, 0
+    from jax.sharding import Mesh
+
+    return Mesh(np.array(devices), ("lanes",)), -n_lanes % len(devices)
+
+
+def _lane_sharding(n_lanes: int):
+    """Where the lanes live between chunks: split across the devices, replicated when padded, or None."""
+    mesh, pad = _lane_split(n_lanes)
+    if mesh is None:
+        return None
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    return NamedSharding(mesh, P() if pad else P("lanes"))
 
 
 def place_lanes(lanes: Lane) -> Lane:
@@ -501,18 +517,38 @@ def place_lanes(lanes: Lane) -> Lane:
 def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, params, steps: int | None = None):
     """The compiled chunk program for these lanes, with the lanes placed where it expects them."""
     n_lanes = int(lanes.episodes_done.shape[0])
-    chunk = make_chunk(env, agent, episodes, chunk_steps, steps)
-    sharding = _lane_sharding(n_lanes)
-    if sharding is not None:
-        from jax.sharding import PartitionSpec as P
-
-        chunk = jax.shard_map(chunk, mesh=sharding.mesh, in_specs=(P("lanes"), P(), P()),
-                              out_specs=(P("lanes"), P("lanes")), check_vma=False)
-        lanes = jax.device_put(lanes, sharding)
+    chunk = split_lanes(make_chunk(env, agent, episodes, chunk_steps, steps), n_lanes, (True, False, False))
     # No buffer donation: the lanes of the last finished chunk must stay readable, so Ctrl-C
     # during a chunk can still save them.
-    compiled = jax.jit(chunk).lower(lanes, params, jnp.int32(1)).compile()
-    return compiled, lanes
+    compiled = jax.jit(chunk).lower(place_lanes(lanes), params, jnp.int32(1)).compile()
+    return compiled, place_lanes(lanes)
+
+
+def split_lanes(fn: Callable, n_lanes: int, per_lane: tuple[bool, ...]) -> Callable:
+    """`fn` with its lanes split across the CPU devices (`_lane_split`); unchanged on one device.
+
+    Args:
+        fn: a function of arrays with a leading lane axis [n_lanes] (the arguments marked in
+            `per_lane`; the others are shared) whose outputs all have that lane axis.
+        n_lanes: the number of lanes; when it does not divide, the first lanes are repeated as
+            padding inside the program and the outputs cut back to n_lanes.
+    """
+    mesh, pad = _lane_split(n_lanes)
+    if mesh is None:
+        return fn
+    from jax.sharding import PartitionSpec as P
+
+    sharded = jax.shard_map(fn, mesh=mesh, in_specs=tuple(P("lanes") if lane else P() for lane in per_lane),
+                            out_specs=P("lanes"), check_vma=False)
+    if not pad:
+        return sharded
+
+    def padded(*args):
+        args = [jax.tree.map(lambda x: jnp.concatenate([x, x[:pad]]), a) if lane else a
+                for a, lane in zip(args, per_lane)]
+        return jax.tree.map(lambda x: x[:n_lanes], sharded(*args))
+
+    return padded
 
 
 def stack(trees: list) -> Any:
