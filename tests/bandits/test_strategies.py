@@ -164,6 +164,17 @@ def test_philox_uniforms_are_uniform():
     assert st.kstest(draws, "uniform").pvalue > 1e-3
 
 
+def test_inverse_cdf_normals_are_standard_normal_and_symmetric():
+    u = _sampling.uniform(jax.random.key(16), (50000,))
+    draws = np.asarray(_sampling.normal_from_uniform(u), np.float64)
+    assert st.kstest(draws, "norm").pvalue > 1e-3
+    # every 23-bit uniform maps inside the open interval: the extremes are finite and mirror each other
+    grid = jnp.arange(2**23, dtype=jnp.float32) * 2.0**-23
+    z = np.asarray(_sampling.normal_from_uniform(grid))
+    assert np.all(np.isfinite(z)) and 5.0 < z.max() < 6.0
+    np.testing.assert_array_equal(z, -z[::-1])
+
+
 def test_parse_spellings_and_errors():
     assert strategies.parse("epsilon-greedy:0.2").name == "epsilon-greedy:0.2"
     assert float(strategies.parse("epsilon-greedy").init(2).params["epsilon"]) == pytest.approx(0.1)
