@@ -172,7 +172,8 @@ def test_inverse_cdf_normals_are_standard_normal_and_symmetric():
     grid = jnp.arange(2**23, dtype=jnp.float32) * 2.0**-23
     z = np.asarray(_sampling.normal_from_uniform(grid))
     assert np.all(np.isfinite(z)) and 5.0 < z.max() < 6.0
-    np.testing.assert_array_equal(z, -z[::-1])
+    # mirrored uniforms give opposite normals; one grid step (2**-23) off would move z by 3e-7 near 0
+    np.testing.assert_allclose(z, -z[::-1], rtol=1e-6, atol=1e-7)
 
 
 def test_parse_spellings_and_errors():
