@@ -518,7 +518,7 @@ def place_lanes(lanes: Lane) -> Lane:
 def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, params, steps: int | None = None):
     """The compiled chunk program for these lanes, with the lanes placed where it expects them."""
     n_lanes = int(lanes.episodes_done.shape[0])
-    chunk = split_lanes(make_chunk(env, agent, episodes, chunk_steps, steps), n_lanes, (True, False, False))
+    chunk = split_lanes(make_chunk(env, agent, episodes, chunk_steps, steps), n_lanes)
     # No buffer donation: the lanes of the last finished chunk must stay readable, so Ctrl-C
     # during a chunk can still save them.
     lanes = place_lanes(lanes)
@@ -526,29 +526,23 @@ def compile_chunk(env, agent, episodes: int, chunk_steps: int, lanes: Lane, para
     return compiled, lanes
 
 
-def split_lanes(fn: Callable, n_lanes: int, per_lane: tuple[bool, ...]) -> Callable:
-    """`fn` with its lanes split across the CPU devices (`_lane_split`); unchanged on one device.
-
-    Args:
-        fn: a function of arrays with a leading lane axis [n_lanes] (the arguments marked in
-            `per_lane`; the others are shared) whose outputs all have that lane axis.
-        n_lanes: the number of lanes; when it does not divide, the first lanes are repeated as
-            padding inside the program and the outputs cut back to n_lanes.
-    """
+def split_lanes(chunk: Callable, n_lanes: int) -> Callable:
+    """`chunk(lanes, params, blocks)` with its lanes split across the CPU devices (`_lane_split`);
+    unchanged on one device. When n_lanes does not divide, the first lanes are repeated as
+    padding inside the program and every output is cut back to n_lanes."""
     mesh, pad = _lane_split(n_lanes)
     if mesh is None:
-        return fn
+        return chunk
     from jax.sharding import PartitionSpec as P
 
-    sharded = jax.shard_map(fn, mesh=mesh, in_specs=tuple(P("lanes") if lane else P() for lane in per_lane),
-                            out_specs=P("lanes"), check_vma=False)
+    sharded = jax.shard_map(chunk, mesh=mesh, in_specs=(P("lanes"), P(), P()), out_specs=P("lanes"),
+                            check_vma=False)
     if not pad:
         return sharded
 
-    def padded(*args):
-        args = [jax.tree.map(lambda x: jnp.concatenate([x, x[:pad]]), a) if lane else a
-                for a, lane in zip(args, per_lane)]
-        return jax.tree.map(lambda x: x[:n_lanes], sharded(*args))
+    def padded(lanes, params, blocks):
+        lanes = jax.tree.map(lambda x: jnp.concatenate([x, x[:pad]]), lanes)
+        return jax.tree.map(lambda x: x[:n_lanes], sharded(lanes, params, blocks))
 
     return padded
 
