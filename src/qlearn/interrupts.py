@@ -1,0 +1,119 @@
+"""Ctrl-C during a run: stop cleanly, never crash on repeated presses, and say what is on disk.
+
+The first Ctrl-C asks the run to stop after the chunk it is running (a KeyboardInterrupt raised at
+a random point can land inside JAX, which swallows it in its callbacks or, during compilation,
+may not survive it); the second stops at once; further presses, and any press while the run
+saves, are ignored with a note, so the saving code cannot be cut short. What is printed at the
+end is read from the run folder, not assumed: a checkpoint there means "every finished chunk is
+saved, --resume"; none means nothing was saved yet (a folder this run created is then removed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+from typing import Callable, Iterator
+
+from qlearn.run_folder import WriteFolder, remove_stale_temporaries
+from qlearn.storage import CHECKPOINT
+
+FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
+IGNORED_PRESS = "Saving what is done; please wait.\n"
+
+
+def _to_stderr(text: str) -> None:
+    # os.write, not print: a signal handler may run in the middle of another print.
+    with contextlib.suppress(OSError):
+        os.write(2, text.encode())
+
+
+class CtrlC:
+    """SIGINT handling for the duration of a run (a context manager; main thread only, else inert).
+
+    Attributes:
+        presses: Ctrl-C presses so far. stop_requested: True after the first.
+
+    Call `stop_if_requested()` between chunks (it raises KeyboardInterrupt after a first press),
+    and save inside `with ctrl_c.saving():` so that presses cannot interrupt the save.
+    """
+
+    def __init__(self, write: Callable[[str], None] = _to_stderr):
+        self.presses = 0
+        self._write, self._saving, self._noted, self._previous = write, False, False, None
+
+    @property
+    def stop_requested(self) -> bool:
+        return self.presses > 0
+
+    def __enter__(self) -> "CtrlC":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._on_press)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+    def _on_press(self, signum, frame) -> None:
+        self.presses += 1
+        if self._saving or self.presses > 2:  # the second press already stopped the run
+            if not self._noted:
+                self._noted = True
+                self._write(IGNORED_PRESS)
+            return
+        if self.presses == 1:
+            self._write(FIRST_PRESS)
+            return
+        self._saving = True  # from here the run only winds down: ignore what follows
+        raise KeyboardInterrupt
+
+    def stop_if_requested(self) -> None:
+        """Raise KeyboardInterrupt if Ctrl-C was pressed (call it at the end of a chunk)."""
+        if self.stop_requested:
+            self._saving = True
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def saving(self) -> Iterator[None]:
+        """A block no Ctrl-C can interrupt (presses are noted and ignored)."""
+        before, self._saving = self._saving, True
+        try:
+            yield
+        finally:
+            self._saving = before
+
+
+def settle_interrupted(write: WriteFolder) -> str:
+    """What to tell the user after an interrupted run, read from its folder (call under its lock).
+
+    A folder this run created that holds nothing is removed (it would only pass for a run).
+    """
+    if write.replacing:
+        return f"Interrupted; the new run was discarded and {write.target} still holds the previous run."
+    folder = write.path
+    if (folder / CHECKPOINT).is_file():
+        steps = _saved_env_steps(folder)
+        held = "" if steps is None else f" ({steps:,} env steps in {folder})"
+        return (f"Interrupted; every finished chunk is saved{held}. Carry on with: "
+                f"qlearn train {write.env_id} --resume {write.target}")
+    if write.created and folder.is_dir():
+        remove_stale_temporaries(folder)
+        with contextlib.suppress(OSError):  # not empty (a tracker's log, say): leave it
+            folder.rmdir()
+    if not folder.exists():
+        return f"Interrupted before the first chunk finished; nothing was saved yet, so {folder} was removed; start again."
+    return f"Interrupted before the first chunk finished; nothing was saved yet in {folder}; start again."
+
+
+def _saved_env_steps(folder: Path) -> int | None:
+    """env_steps of run.json, when it is readable (it is only for the message)."""
+    try:
+        steps = json.loads((folder / "run.json").read_text()).get("env_steps")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return None
+    return steps if isinstance(steps, int) and not isinstance(steps, bool) else None

@@ -1,0 +1,289 @@
+"""One writer per run folder, and `--overwrite` that keeps the old run until the new one is done.
+
+The lock is an exclusive `flock` on a hidden file *beside* the folder, `<parent>/.<name>.lock`,
+not inside it: the folder may not exist yet when the lock must be taken (nothing is written
+before it), and an overwrite renames folders, so a lock inside would move away with the old run
+while a second writer locks the new one. flock dies with its process, so a lock left by a killed
+run is simply taken over; the pid written in the file is only for the message naming the holder
+and never decides anything.
+
+An overwrite trains into `X.partial-<pid>` and, once that run has finished, swaps it in:
+
+    1. rename X -> X.old-<pid>     2. rename X.partial-<pid> -> X     3. remove X.old-<pid>
+
+A crash after step 1 leaves no X but a complete partial and the old run side by side;
+`recover_interrupted_swap` (run under the lock before anything else) finishes the swap then, and
+removes what a crash left at any other moment (an unfinished partial, a half-removed old run,
+temporary files of an interrupted atomic write). A new run that fails is removed and X is
+untouched, and so it is when the block returns without the new run.json saying "finished" (after
+a Ctrl-C the run code handled): the overwrite happens whole or not at all, so an interrupted
+overwrite cannot be resumed (that would need the swap to outlive the process); the Ctrl-C
+message says so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import re
+import shutil
+from pathlib import Path
+from typing import Iterator
+
+from qlearn.errors import QlearnError, RunFolderBusy
+from qlearn.storage import storage_errors
+
+RUN_RECORD = "run.json"
+PARTIAL, OLD = "partial", "old"
+
+
+# -- the lock --------------------------------------------------------------------------------------
+def lock_path(folder: Path) -> Path:
+    """The lock file of `folder`: `<parent>/.<name>.lock` (it stays put when the folder is swapped)."""
+    folder = Path(folder).absolute()
+    return folder.with_name(f".{folder.name}.lock")
+
+
+class RunFolderLock:
+    """An exclusive lock on one run folder for as long as this process writes it.
+
+    Use as a context manager: `with RunFolderLock(path): ...`. Entering raises `RunFolderBusy`
+    (one sentence naming the holder's pid) when another open lock holds it, in this process or
+    another; it never waits. Leaving removes the lock file, so a clean run leaves nothing behind.
+    """
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.path = lock_path(self.folder)
+        self._fd: int | None = None
+
+    def __enter__(self) -> "RunFolderLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_pid(fd)
+                os.close(fd)
+                raise RunFolderBusy(_busy_sentence(self.folder, holder), self.folder, holder) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            # A holder removes the file before it lets go, so the lock just won may be on a
+            # removed file that a third process no longer sees: hold it only if it is still the
+            # file at `self.path`, else try again on the new one.
+            if _same_file(fd, self.path):
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            self.path.unlink(missing_ok=True)  # before unlocking, see __enter__
+            os.close(self._fd)
+            self._fd = None
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        on_disk = os.stat(path)
+    except FileNotFoundError:
+        return False
+    held = os.fstat(fd)
+    return (held.st_dev, held.st_ino) == (on_disk.st_dev, on_disk.st_ino)
+
+
+def _read_pid(fd: int) -> int | None:
+    """The pid the holder wrote (None if it has not written it yet or the text is not a pid)."""
+    text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    return int(text) if text.isdigit() else None
+
+
+def _busy_sentence(folder: Path, holder: int | None) -> str:
+    who = "another qlearn process" if holder is None else f"another qlearn process (pid {holder})"
+    return (f"{folder} is being written by {who}; wait for it to finish or stop it, "
+            "or choose another --out.")
+
+
+# -- leftovers of a crash --------------------------------------------------------------------------
+def sibling(folder: Path, role: str, pid: int | None = None) -> Path:
+    """`X.partial-<pid>` or `X.old-<pid>` beside the run folder X (pid: this process by default)."""
+    folder = Path(folder)
+    return folder.with_name(f"{folder.name}.{role}-{os.getpid() if pid is None else pid}")
+
+
+def siblings(folder: Path, role: str) -> dict[int, Path]:
+    """The `X.<role>-<pid>` folders beside X, by pid."""
+    folder = Path(folder)
+    pattern = re.compile(re.escape(folder.name) + r"\." + role + r"-(\d+)")
+    if not folder.parent.is_dir():
+        return {}
+    found = {}
+    for path in folder.parent.iterdir():
+        match = pattern.fullmatch(path.name)
+        if match and path.is_dir():
+            found[int(match.group(1))] = path
+    return found
+
+
+def recover_interrupted_swap(folder: Path) -> None:
+    """Leave X whole after a crash at any moment of an overwrite (call it holding X's lock).
+
+    X missing beside an `X.old-<pid>`: the crash came between the two renames, so that pid's
+    partial run was finished; finish the swap (without a finished partial, put the old run back).
+    Then every other partial and old folder is a leftover: nobody else may write them while we
+    hold the lock.
+    """
+    folder = Path(folder)
+    partials, olds = siblings(folder, PARTIAL), siblings(folder, OLD)
+    if not folder.exists() and olds:
+        paired = [pid for pid in olds if pid in partials and is_finished_run(partials[pid])]
+        if paired:  # the new run was complete: finish its swap
+            os.replace(partials.pop(max(paired)), folder)
+        else:  # only the old run is left (its partial was moved away by hand): put it back
+            os.replace(olds.pop(max(olds)), folder)
+        _sync_folder(folder.parent)
+    for leftover in [*partials.values(), *olds.values()]:
+        shutil.rmtree(leftover, ignore_errors=True)
+    if folder.is_dir():
+        remove_stale_temporaries(folder)
+
+
+def remove_stale_temporaries(folder: Path) -> None:
+    """Remove the `.<name>.*.tmp` files an atomic write killed midway left (holding the lock)."""
+    for path in Path(folder).glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            path.unlink()
+
+
+def _sync_folder(folder: Path) -> None:
+    """fsync a folder, so the renames in it survive a power cut (not possible everywhere)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+# -- opening a run folder for writing -------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class WriteFolder:
+    """Where a run writes while it is made.
+
+    Attributes:
+        path: the folder to write now (the run folder, or `X.partial-<pid>` under --overwrite).
+        target: the run folder the run ends up in (what to print, record and resume).
+        replacing: True while an overwrite writes beside the old run (an interrupted one is lost).
+        created: True when this call created `path` (a run that saved nothing may remove it).
+        env_id: the run's env, for the resume command in messages.
+    """
+
+    path: Path
+    target: Path
+    replacing: bool
+    created: bool
+    env_id: str
+
+    def storage_errors(self):
+        """A context turning a full disk or an unwritable path while writing into one sentence."""
+        return storage_errors(self.path, self.env_id, self.target, self.replacing)
+
+
+@contextlib.contextmanager
+def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
+                     resume: bool = False) -> Iterator[WriteFolder]:
+    """Lock the run folder `folder` and give the folder to write the run into.
+
+    A new run writes `folder` itself (created here; an existing one must be empty). With
+    `overwrite` and an existing run there, the new run writes `folder.partial-<pid>`, swapped in
+    when the block ends without an exception, removed when it raises (the old run untouched).
+    With `resume` the existing run folder is written in place. A full disk or an unwritable path,
+    while taking the lock, making the folder or writing inside the block, is a `StorageError`
+    sentence naming the path and saying what is kept and how to go on.
+    """
+    folder = Path(folder)
+    _refuse_non_folder(folder)
+    with storage_errors(folder, env_id), RunFolderLock(folder):
+        recover_interrupted_swap(folder)
+        if resume:
+            if not (folder / RUN_RECORD).is_file():
+                raise QlearnError(f"{folder} is not a qlearn run folder (it has no {RUN_RECORD}); "
+                                  "see `qlearn runs` for runs to resume.")
+            write = WriteFolder(folder, folder, replacing=False, created=False, env_id=env_id)
+        elif _has_content(folder):
+            if not overwrite:
+                raise QlearnError(f"{folder} already exists and is not empty; choose another --out, pass "
+                                  "--overwrite, or --resume it.")
+            if not (folder / RUN_RECORD).is_file():
+                raise QlearnError(f"{folder} holds files but no {RUN_RECORD}, so it is not a qlearn run; "
+                                  "--overwrite replaces only runs, so choose another --out.")
+            # Translated outside `replacing`, so that the swap's own errors are sentences too.
+            with storage_errors(folder, env_id, replacing=True), replacing(folder) as staging:
+                yield WriteFolder(staging, folder, replacing=True, created=True, env_id=env_id)
+            return
+        else:
+            created = not folder.exists()
+            folder.mkdir(parents=True, exist_ok=True)
+            write = WriteFolder(folder, folder, replacing=False, created=created, env_id=env_id)
+        with write.storage_errors():
+            yield write
+
+
+@contextlib.contextmanager
+def replacing(folder: Path) -> Iterator[Path]:
+    """A fresh `folder.partial-<pid>` to write a run into, swapped in for `folder` when the block
+    ends with the new run finished (its run.json says so), removed otherwise: when the block
+    raises, or returns after an interruption it handled. Hold `folder`'s lock around it."""
+    folder = Path(folder)
+    staging = sibling(folder, PARTIAL)
+    staging.mkdir(parents=True)
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if not is_finished_run(staging):
+        shutil.rmtree(staging, ignore_errors=True)
+        return
+    swap_in(staging, folder)
+
+
+def is_finished_run(folder: Path) -> bool:
+    """Whether `folder`'s run.json is readable and says "status": "finished"."""
+    try:
+        record = json.loads((Path(folder) / RUN_RECORD).read_text())
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(record, dict) and record.get("status") == "finished"
+
+
+def swap_in(staging: Path, folder: Path) -> None:
+    """Put the finished run `staging` in `folder`'s place, then remove the old run."""
+    old = sibling(folder, OLD)
+    os.replace(folder, old)
+    os.replace(staging, folder)
+    _sync_folder(folder.parent)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _has_content(folder: Path) -> bool:
+    return folder.is_dir() and any(folder.iterdir())
+
+
+def _refuse_non_folder(folder: Path) -> None:
+    if folder.exists() and not folder.is_dir():
+        raise QlearnError(f"{folder} is a file, not a folder; give --out a folder path.")
+
+
+def is_sibling_name(name: str) -> bool:
+    """Whether a folder name is an overwrite's `X.partial-<pid>` or `X.old-<pid>` (not a run)."""
+    return re.fullmatch(r".+\.(" + PARTIAL + "|" + OLD + r")-\d+", name) is not None

@@ -1,0 +1,121 @@
+"""`qlearn runs`: list every run folder under a root, naming the broken ones instead of failing.
+
+A run.json that is not JSON, not an object, nested too deep, huge, or holds fields of the wrong
+type (a list where the config should be) makes its folder "broken": it is left out of the rows
+and named, with the reason, in `RunListing.broken`; every other run is listed. A summary.json that
+cannot be read only blanks that run's mean return (and is named too). Folders of an overwrite in
+progress (`X.partial-<pid>`, `X.old-<pid>`) are not runs and are not listed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from qlearn.run_folder import RUN_RECORD, is_sibling_name
+
+MAX_JSON_BYTES = 64 << 20  # a run.json holds one entry per chunk; 64 MiB is far beyond any real run
+# The fields a listing shows: where in run.json, and the Python types they may have.
+_TEXT, _COUNT = (str, type(None)), (int, type(None))
+ROW_FIELDS = {"env": ("config", "env", _TEXT), "algo": ("config", "algo", _TEXT),
+              "seeds": ("config", "seeds", _COUNT), "episodes": ("config", "episodes", _COUNT),
+              "status": (None, "status", _TEXT), "created": (None, "created", _TEXT)}
+
+
+@dataclasses.dataclass
+class RunListing:
+    """The runs under a root.
+
+    Attributes:
+        rows: one dict per run, newest first (run_dir, env, algo, seeds, episodes, status,
+            created, mean_return, modified: run.json's mtime in seconds since the epoch).
+        broken: one sentence per folder that was skipped or shown incomplete, naming it.
+    """
+
+    rows: list[dict[str, Any]]
+    broken: list[str]
+
+
+def list_runs(root: Path) -> RunListing:
+    """Every run folder directly under `root` (one with a run.json), newest first."""
+    root = Path(root)
+    rows, broken = [], []
+    try:
+        folders = sorted(path for path in root.iterdir() if not is_sibling_name(path.name)) if root.is_dir() else []
+    except OSError as error:
+        return RunListing([], [f"{root} cannot be read ({error.strerror}); no runs listed."])
+    for folder in folders:
+        if not (folder / RUN_RECORD).exists():
+            continue  # not a run folder (a user's own, or a run interrupted before its first save)
+        try:
+            row = _row(folder)
+        except _Broken as problem:
+            broken.append(f"{folder} is skipped: {problem}.")
+            continue
+        summary_problem = row.pop("summary_problem")
+        if summary_problem:
+            broken.append(f"{folder} is listed without its mean return: {summary_problem}.")
+        rows.append(row)
+    rows.sort(key=lambda r: r["modified"], reverse=True)
+    return RunListing(rows, broken)
+
+
+class _Broken(Exception):
+    """Why one folder cannot be listed (a phrase)."""
+
+
+def _row(folder: Path) -> dict[str, Any]:
+    record_path = folder / RUN_RECORD
+    record = read_json_object(record_path)
+    if record.get("kind") != "qlearn-run":
+        raise _Broken(f"{RUN_RECORD} is not a qlearn run record")
+    config = record.get("config")
+    if not isinstance(config, dict):
+        raise _Broken(f"{RUN_RECORD} has a config of type {type(config).__name__}, not an object")
+    row = {"run_dir": str(folder)}
+    for name, (section, key, types) in ROW_FIELDS.items():
+        value = (config if section else record).get(key)
+        if not isinstance(value, types) or isinstance(value, bool):
+            raise _Broken(f"{RUN_RECORD}'s {key!r} is a {type(value).__name__}, which qlearn never writes")
+        row[name] = value
+    row["mean_return"], row["summary_problem"] = _mean_return(folder / "summary.json")
+    try:
+        row["modified"] = record_path.stat().st_mtime
+    except OSError as error:
+        raise _Broken(f"{RUN_RECORD} cannot be read ({error.strerror})") from None
+    return row
+
+
+def _mean_return(path: Path) -> tuple[float | None, str | None]:
+    """summary.json's eval.mean_return (None when the run has none), and what was wrong, if anything."""
+    if not path.exists():
+        return None, None
+    try:
+        summary = read_json_object(path)
+    except _Broken as problem:
+        return None, str(problem)
+    evaluation = summary.get("eval")
+    value = evaluation.get("mean_return") if isinstance(evaluation, dict) else None
+    if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        return value, None
+    return None, f"summary.json's mean_return is a {type(value).__name__}, not a number"
+
+
+def read_json_object(path: Path, limit: int = MAX_JSON_BYTES) -> dict[str, Any]:
+    """The JSON object in `path`, or `_Broken` saying why not (size checked before reading)."""
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            raise _Broken(f"{path.name} is {size:,} bytes, more than a run ever writes ({limit:,})")
+        data = json.loads(path.read_bytes())
+    except OSError as error:
+        raise _Broken(f"{path.name} cannot be read ({error.strerror})") from None
+    except RecursionError:
+        raise _Broken(f"{path.name} is nested too deeply to be a run's file") from None
+    except ValueError as error:  # not JSON, or not UTF-8
+        raise _Broken(f"{path.name} is not valid JSON ({error})") from None
+    if not isinstance(data, dict):
+        raise _Broken(f"{path.name} holds a JSON {type(data).__name__}, not an object")
+    return data
