@@ -211,7 +211,8 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
     sentence naming the path and saying what is kept and how to go on.
     """
     folder = Path(folder)
-    _refuse_non_folder(folder)
+    with storage_errors(folder, env_id):
+        _refuse_non_folder(folder)
     with storage_errors(folder, env_id), RunFolderLock(folder):
         recover_interrupted_swap(folder)
         if resume:

@@ -112,23 +112,23 @@ def storage_errors(folder: Path, env_id: str, target: Path | None = None, replac
 def storage_error(error: OSError, folder: Path, env_id: str, target: Path, replacing: bool) -> StorageError:
     """The StorageError for `error`, its sentence chosen by what is on disk now."""
     path = Path(error.filename) if error.filename else folder
-    kept = (folder / CHECKPOINT).is_file() and not replacing
+    kept = not replacing and os.path.isfile(folder / CHECKPOINT)  # os.path: a name too long is "no"
     return StorageError(storage_sentence(error, path, env_id, target, kept, replacing), path, error.errno, kept)
 
 
 def storage_sentence(error: OSError, path: Path, env_id: str, target: Path, checkpoint_kept: bool,
                      replacing: bool) -> str:
-    """"Could not write P: what went wrong (the OS's words); what to do; what is kept and how to go on"."""
+    """"Could not write P: what went wrong (the OS's words); what is kept: what to do, then how to go on"."""
     reason, remedy = REASONS.get(error.errno, ("the disk refused it", "check the disk"))
     remedy = remedy.format(mount=mount_point(path), free=_free_space(path))
     if replacing:
-        after = f"{target} still holds the previous run (the new one was discarded), so run the training again"
-    elif checkpoint_kept:
-        after = (f"the last complete checkpoint is kept, so carry on with: "
-                 f"qlearn train {env_id} --resume {target}")
-    else:
-        after = "nothing of this run was saved yet, so start it again"
-    return f"Could not write {path}: {reason} ({error.strerror}); {remedy}, then {after}."
+        return (f"Could not write {path}: {reason} ({error.strerror}); {target} still holds the previous run "
+                f"(the new one was discarded): {remedy}, then run the training again.")
+    if checkpoint_kept:
+        return (f"Could not write {path}: {reason} ({error.strerror}); the last complete checkpoint is kept: "
+                f"{remedy}, then carry on with: qlearn train {env_id} --resume {target}")
+    return (f"Could not write {path}: {reason} ({error.strerror}); nothing of this run was saved yet: "
+            f"{remedy}, then start it again.")
 
 
 def mount_point(path: Path) -> Path:
@@ -141,7 +141,7 @@ def mount_point(path: Path) -> Path:
 
 def _existing_ancestor(path: Path) -> Path:
     current = Path(os.path.abspath(path))
-    while not current.exists() and current != current.parent:
+    while not os.path.exists(current) and current != current.parent:  # os.path: any OSError is "no"
         current = current.parent
     return current
 
