@@ -39,10 +39,16 @@ class CtrlC:
 
     Call `stop_if_requested()` between chunks (it raises KeyboardInterrupt after a first press),
     and save inside `with ctrl_c.saving():` so that presses cannot interrupt the save.
+
+    Args:
+        exiting: the process ends soon after the run (the `qlearn` command): once a stop has
+            begun, presses stay ignored after the block too, so the message and the exit that
+            follow cannot be cut short (a restored default handler would die with a traceback).
+            False (for library calls) puts the previous handler back in any case.
     """
 
-    def __init__(self, write: Callable[[str], None] = _to_stderr):
-        self.presses = 0
+    def __init__(self, write: Callable[[str], None] = _to_stderr, exiting: bool = False):
+        self.presses, self.exiting = 0, exiting
         self._write, self._saving, self._noted, self._previous = write, False, False, None
 
     @property
@@ -56,7 +62,8 @@ class CtrlC:
 
     def __exit__(self, *exc) -> None:
         if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+            stopping = self.exiting and self.stop_requested
+            signal.signal(signal.SIGINT, signal.SIG_IGN if stopping else self._previous)
             self._previous = None
 
     def _on_press(self, signum, frame) -> None:

@@ -42,7 +42,7 @@ def save(folder: Path, chunks_done: int) -> None:
 
 
 def job(folder: Path, compile_seconds: float, save_seconds: float, overwrite: bool) -> int:
-    with open_for_writing(folder, "Fake-v0", overwrite=overwrite) as write, CtrlC() as ctrl_c:
+    with open_for_writing(folder, "Fake-v0", overwrite=overwrite) as write, CtrlC(exiting=True) as ctrl_c:
         done = 0  # chunks finished in memory
         try:
             print("compiling", flush=True)

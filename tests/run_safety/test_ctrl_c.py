@@ -50,6 +50,11 @@ def finish(child: subprocess.Popen) -> tuple[list[str], str]:
     return [line for line in out.splitlines() if line], err
 
 
+def last_chunk(*outputs: list[str]) -> int:
+    """The last chunk the job said it finished."""
+    return max(int(line.split()[1]) for lines in outputs for line in lines if line.startswith("chunk "))
+
+
 def saved_chunks(folder: Path) -> int:
     return int((folder / CHECKPOINT).read_bytes().split()[1])
 
@@ -68,10 +73,10 @@ def test_repeated_ctrl_c_during_compile_says_nothing_was_saved_and_removes_the_e
 def test_one_ctrl_c_stops_after_the_running_chunk_and_keeps_it(tmp_path):
     folder = tmp_path / "run"
     child = start_job(folder, compile_seconds=0, save_seconds=0)
-    wait_for(child, "chunk 3")
+    seen = wait_for(child, "chunk 3")
     press(child, 1)
     out, err = finish(child)
-    last = int(out[-1].split()[1])  # the chunk it was running when asked finished, then it stopped
+    last = last_chunk(seen, out)  # the chunk it was running when asked finished, then it stopped
     assert last in (3, 4) and saved_chunks(folder) == last
     assert "Stopping after the running chunk" in err
     assert f"every finished chunk is saved ({100 * last:,} env steps in {folder})" in err
@@ -81,12 +86,12 @@ def test_one_ctrl_c_stops_after_the_running_chunk_and_keeps_it(tmp_path):
 def test_ctrl_c_pressed_again_and_again_while_saving_is_ignored(tmp_path):
     folder = tmp_path / "run"
     child = start_job(folder, compile_seconds=0, save_seconds=1.0)
-    wait_for(child, "chunk 2")
+    seen = wait_for(child, "chunk 2")
     press(child, 2, gap=0.0)  # the second stops at once
     time.sleep(0.2)
     press(child, 8)  # all during the slow save
     out, err = finish(child)
-    assert saved_chunks(folder) == int(out[-1].split()[1]) and "every finished chunk is saved" in err
+    assert saved_chunks(folder) == last_chunk(seen, out) and "every finished chunk is saved" in err
     assert err.count("Saving what is done; please wait.") == 1
 
 
@@ -95,7 +100,7 @@ def test_an_interrupted_overwrite_keeps_the_previous_run(tmp_path):
     folder.mkdir()
     record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
     (folder / "run.json").write_text(record)
-    child = start_job(folder, compile_seconds=0, save_seconds=0, "overwrite")
+    child = start_job(folder, 0, 0, "overwrite")
     wait_for(child, "chunk 2")
     press(child, 1)
     _, err = finish(child)
