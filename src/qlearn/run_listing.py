@@ -103,8 +103,10 @@ def _mean_return(path: Path) -> tuple[float | None, str | None]:
     return None, f"summary.json's mean_return is a {type(value).__name__}, not a number"
 
 
-def read_json_object(path: Path, limit: int = MAX_JSON_BYTES) -> dict[str, Any]:
-    """The JSON object in `path`, or `_Broken` saying why not (size checked before reading)."""
+def read_json_object(path: Path, limit: int | None = None) -> dict[str, Any]:
+    """The JSON object in `path`, or `_Broken` saying why not (size checked before reading;
+    `limit` in bytes, default MAX_JSON_BYTES)."""
+    limit = MAX_JSON_BYTES if limit is None else limit
     try:
         size = path.stat().st_size
         if size > limit:
