@@ -11,14 +11,13 @@ saved, --resume"; none means nothing was saved yet (a folder this run created is
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-from qlearn.run_folder import WriteFolder, remove_stale_temporaries
+from qlearn.run_folder import WriteFolder, record_or_none, remove_stale_temporaries
 from qlearn.storage import CHECKPOINT
 
 FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
@@ -119,8 +118,5 @@ def settle_interrupted(write: WriteFolder) -> str:
 
 def _saved_env_steps(folder: Path) -> int | None:
     """env_steps of run.json, when it is readable (it is only for the message)."""
-    try:
-        steps = json.loads((folder / "run.json").read_text()).get("env_steps")
-    except (OSError, ValueError, AttributeError, RecursionError):
-        return None
+    steps = (record_or_none(folder) or {}).get("env_steps")
     return steps if isinstance(steps, int) and not isinstance(steps, bool) else None

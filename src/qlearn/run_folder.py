@@ -260,11 +260,18 @@ def replacing(folder: Path) -> Iterator[Path]:
 
 def is_finished_run(folder: Path) -> bool:
     """Whether `folder`'s run.json is readable and says "status": "finished"."""
+    record = record_or_none(folder)
+    return record is not None and record.get("status") == "finished"
+
+
+def record_or_none(folder: Path) -> dict | None:
+    """`folder`'s run.json as a dict, or None when it is missing or damaged in any way (for
+    decisions that must not fail; `qlearn.run_listing` says what is wrong)."""
     try:
         record = json.loads((Path(folder) / RUN_RECORD).read_text())
     except (OSError, ValueError, RecursionError):
-        return False
-    return isinstance(record, dict) and record.get("status") == "finished"
+        return None
+    return record if isinstance(record, dict) else None
 
 
 def swap_in(staging: Path, folder: Path) -> None:
