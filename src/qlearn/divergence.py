@@ -72,16 +72,19 @@ def find_diverged_lanes(parts: Mapping[str, Any], steps: Any, seeds: int) -> lis
     return sorted(found, key=lambda d: (d.step, d.lane))
 
 
-def divergence_sentence(lanes: Sequence[DivergedLane], n_points: int, hint: str) -> str:
-    """'seed 2 diverged by step 12,345: its Q-values are not finite; <hint>.' (first lane named)."""
+def divergence_sentence(lanes: Sequence[DivergedLane], n_points: int, hint: str, checkpoint_kept: bool = True) -> str:
+    """'Seed 2 diverged by step 12,345: its Q-values are not finite, so ...; <hint>.' (the first
+    lane named); `checkpoint_kept`: whether a checkpoint of finite numbers is on disk."""
     first = lanes[0]
     where = f"seed {first.seed}" if n_points == 1 else f"seed {first.seed} of grid point {first.point}"
     others = "" if len(lanes) == 1 else f" (and {len(lanes) - 1} more lane{'s' if len(lanes) > 2 else ''})"
     what = _join(first.parts)
     plural = len(first.parts) > 1 or (first.parts[0].endswith("s") and not first.parts[0].endswith("ss"))
     verb = "are" if plural else "is"
+    kept = ("the last checkpoint with finite numbers is kept" if checkpoint_kept
+            else "nothing was saved (no chunk before it ended finite)")
     return (f"{where.capitalize()} diverged by step {first.step:,}{others}: its {what} {verb} not finite, "
-            f"so training stopped and the last checkpoint with finite numbers is kept; {hint}.")
+            f"so training stopped and {kept}; {hint}.")
 
 
 def learning_rate_hint(name: str, value: Any) -> str:
@@ -89,11 +92,15 @@ def learning_rate_hint(name: str, value: Any) -> str:
     return f"try a smaller {name} (now {_number(value)})"
 
 
-def raise_if_diverged(parts: Mapping[str, Any], steps: Any, seeds: int, n_points: int, hint: str) -> None:
-    """Raise `TrainingDiverged` (carrying every diverged lane) if any lane is not finite."""
+def raise_if_diverged(parts: Mapping[str, Any], steps: Any, seeds: int, n_points: int, hint: str,
+                      checkpoint_kept: bool = True) -> None:
+    """Raise `TrainingDiverged` (carrying every diverged lane) if any lane is not finite.
+
+    Call it before the chunk is checkpointed, so that the checkpoint on disk stays finite;
+    `checkpoint_kept` says whether there is one (the sentence says what is kept)."""
     lanes = find_diverged_lanes(parts, steps, seeds)
     if lanes:
-        raise TrainingDiverged(divergence_sentence(lanes, n_points, hint), lanes)
+        raise TrainingDiverged(divergence_sentence(lanes, n_points, hint, checkpoint_kept), lanes)
 
 
 # -- options -----------------------------------------------------------------------------------------

@@ -17,8 +17,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-from qlearn.run_folder import WriteFolder, record_or_none, remove_stale_temporaries
-from qlearn.storage import CHECKPOINT
+from qlearn.run_folder import WriteFolder, record_or_none, remove_if_empty
 
 FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
 IGNORED_PRESS = "Saving what is done; please wait.\n"
@@ -102,15 +101,13 @@ def settle_interrupted(write: WriteFolder) -> str:
     if write.replacing:
         return f"Interrupted; the new run was discarded and {write.target} still holds the previous run."
     folder = write.path
-    if (folder / CHECKPOINT).is_file():
+    if write.checkpoint_kept():
         steps = _saved_env_steps(folder)
         held = "" if steps is None else f" ({steps:,} env steps in {folder})"
         return (f"Interrupted; every finished chunk is saved{held}. Carry on with: "
                 f"qlearn train {write.env_id} --resume {write.target}")
     if write.created and folder.is_dir():
-        remove_stale_temporaries(folder)
-        with contextlib.suppress(OSError):  # not empty (a tracker's log, say): leave it
-            folder.rmdir()
+        remove_if_empty(folder)
     if not folder.exists():
         return f"Interrupted before the first chunk finished; nothing was saved yet, so {folder} was removed; start again."
     return f"Interrupted before the first chunk finished; nothing was saved yet in {folder}; start again."

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Iterator
 
 from qlearn.errors import QlearnError, RunFolderBusy
-from qlearn.storage import storage_errors
+from qlearn.storage import CHECKPOINT, storage_errors
 
 RUN_RECORD = "run.json"
 PARTIAL, OLD = "partial", "old"
@@ -164,6 +164,14 @@ def remove_stale_temporaries(folder: Path) -> None:
             path.unlink()
 
 
+def remove_if_empty(folder: Path) -> bool:
+    """Remove `folder` if it holds nothing but stale temporaries; whether it is gone."""
+    remove_stale_temporaries(folder)
+    with contextlib.suppress(OSError):  # not empty (a tracker's log, say): leave it
+        Path(folder).rmdir()
+    return not Path(folder).exists()
+
+
 def _sync_folder(folder: Path) -> None:
     """fsync a folder, so the renames in it survive a power cut (not possible everywhere)."""
     with contextlib.suppress(OSError):
@@ -193,6 +201,10 @@ class WriteFolder:
     created: bool
     env_id: str
 
+    def checkpoint_kept(self) -> bool:
+        """Whether a checkpoint of this run will be on disk after a failure (an overwrite's is not)."""
+        return not self.replacing and (self.path / CHECKPOINT).is_file()
+
     def storage_errors(self):
         """A context turning a full disk or an unwritable path while writing into one sentence."""
         return storage_errors(self.path, self.env_id, self.target, self.replacing)
@@ -208,7 +220,8 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
     when the block ends without an exception, removed when it raises (the old run untouched).
     With `resume` the existing run folder is written in place. A full disk or an unwritable path,
     while taking the lock, making the folder or writing inside the block, is a `StorageError`
-    sentence naming the path and saying what is kept and how to go on.
+    sentence naming the path and saying what is kept and how to go on. A new run folder made
+    here that still holds nothing when the block raises is removed.
     """
     folder = Path(folder)
     with storage_errors(folder, env_id):
@@ -235,8 +248,13 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
             created = not folder.exists()
             folder.mkdir(parents=True, exist_ok=True)
             write = WriteFolder(folder, folder, replacing=False, created=created, env_id=env_id)
-        with write.storage_errors():
-            yield write
+        try:
+            with write.storage_errors():
+                yield write
+        except BaseException:
+            if write.created:  # a new run that failed before saving anything leaves no empty folder
+                remove_if_empty(folder)
+            raise
 
 
 @contextlib.contextmanager

@@ -61,6 +61,13 @@ def test_the_sentence_names_the_seed_the_step_what_and_the_hint():
         "checkpoint with finite numbers is kept; try a smaller learning rate (now 1e+03).")
 
 
+def test_the_sentence_says_when_nothing_was_saved():
+    lanes = [DivergedLane(lane=0, point=0, seed=0, step=16_384, parts=("loss", "parameters"))]
+    assert divergence_sentence(lanes, 1, "try a smaller learning rate (now 1e+30)", checkpoint_kept=False) == (
+        "Seed 0 diverged by step 16,384: its loss and parameters are not finite, so training stopped and nothing "
+        "was saved (no chunk before it ended finite); try a smaller learning rate (now 1e+30).")
+
+
 def test_a_grid_names_the_point_and_counts_the_other_lanes_earliest_first():
     q = jnp.zeros((6, 2)).at[3].set(jnp.nan).at[5].set(jnp.inf)
     loss = jnp.zeros(6).at[3].set(jnp.nan)

@@ -136,3 +136,21 @@ def test_recovery_puts_the_old_run_back_when_the_new_one_is_not_finished(tmp_pat
     write_run(sibling(folder, "partial", pid=9), "new", status="running")
     recover_interrupted_swap(folder)
     assert snapshot(folder) == old and leftovers(folder) == []
+
+
+def test_a_new_run_that_fails_before_saving_leaves_no_empty_folder_but_keeps_a_saved_one(tmp_path):
+    with pytest.raises(RuntimeError):
+        with open_for_writing(tmp_path / "new", "Taxi-v4") as write:
+            (write.path / ".checkpoint.npz.x.tmp").write_bytes(b"half")  # killed mid-write
+            raise RuntimeError("diverged in the first chunk")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    with pytest.raises(RuntimeError):
+        with open_for_writing(tmp_path / "saved", "Taxi-v4") as write:
+            (write.path / "checkpoint.npz").write_bytes(b"chunk 1")
+            raise RuntimeError("diverged in the second chunk")
+    assert (tmp_path / "saved" / "checkpoint.npz").read_bytes() == b"chunk 1"
+    (tmp_path / "empty-before").mkdir()
+    with pytest.raises(RuntimeError):
+        with open_for_writing(tmp_path / "empty-before", "Taxi-v4"):
+            raise RuntimeError
+    assert (tmp_path / "empty-before").is_dir()  # the user's own (empty) folder is not ours to remove
