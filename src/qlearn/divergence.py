@@ -82,7 +82,7 @@ def divergence_sentence(lanes: Sequence[DivergedLane], n_points: int, hint: str,
     plural = len(first.parts) > 1 or (first.parts[0].endswith("s") and not first.parts[0].endswith("ss"))
     verb = "are" if plural else "is"
     kept = ("the last checkpoint with finite numbers is kept" if checkpoint_kept
-            else "nothing was saved (no chunk before it ended finite)")
+            else "nothing was saved (it diverged within its first chunk)")
     return (f"{where.capitalize()} diverged by step {first.step:,}{others}: its {what} {verb} not finite, "
             f"so training stopped and {kept}; {hint}.")
 

@@ -65,7 +65,7 @@ def test_the_sentence_says_when_nothing_was_saved():
     lanes = [DivergedLane(lane=0, point=0, seed=0, step=16_384, parts=("loss", "parameters"))]
     assert divergence_sentence(lanes, 1, "try a smaller learning rate (now 1e+30)", checkpoint_kept=False) == (
         "Seed 0 diverged by step 16,384: its loss and parameters are not finite, so training stopped and nothing "
-        "was saved (no chunk before it ended finite); try a smaller learning rate (now 1e+30).")
+        "was saved (it diverged within its first chunk); try a smaller learning rate (now 1e+30).")
 
 
 def test_a_grid_names_the_point_and_counts_the_other_lanes_earliest_first():
