@@ -15,6 +15,7 @@ they are estimates of the big terms (a few arrays of the largest shape), not exa
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import re
 from pathlib import Path
@@ -147,14 +148,65 @@ def dense_table_bytes(rows: int, width: int, itemsize: int = FLOAT64, copies: fl
     return float(rows) * width * itemsize * copies
 
 
-def bandit_simulation_bytes(arms: int, horizon: int, runs: int, window: int = 0, draws_per_arm: int = 6) -> float:
+def bandit_simulation_bytes(arms: int, horizon: int, runs: int, state_bytes_per_run: float = 0.0,
+                            draws_per_arm: int = 6) -> float:
     """What `qlearn.bandits.simulate` materialises for `runs` runs of `horizon` steps.
 
     Per step of the horizon: the regret curve (float32) and three PRNG keys drawn before the scan
-    (8 bytes each, about three times over while they are split). Per run and arm: the strategy's
-    counts, sums and values, the pulls, and `draws_per_arm` words of random bits and posterior
-    intermediates of a step. Per run: a sliding window's ring buffer and the totals.
+    (8 bytes each, about three times over while they are split). Per run: the strategy's state
+    (`state_bytes_per_run`, e.g. `pytree_bytes` of its abstract init; a sliding window's ring
+    buffer is in it), the pulls per arm, `draws_per_arm` words per arm of the random bits and
+    posterior intermediates of a step, and the per-run totals.
     """
     per_step = FLOAT32 + 3 * 8 * 3
-    per_run_arm = FLOAT32 * (4 + draws_per_arm)
-    return float(horizon) * per_step + float(runs) * arms * per_run_arm + float(runs) * (window * 8 + 8 * FLOAT32)
+    per_run = state_bytes_per_run + float(arms) * FLOAT32 * (1 + draws_per_arm) + 8 * FLOAT32
+    return float(horizon) * per_step + float(runs) * per_run
+
+
+def pytree_bytes(tree) -> float:
+    """Bytes of the arrays of a pytree, abstract (`jax.eval_shape`) or concrete."""
+    import jax
+
+    return float(sum(math.prod(leaf.shape) * leaf.dtype.itemsize for leaf in jax.tree.leaves(tree)
+                     if hasattr(leaf, "shape")))
+
+
+# -- counts ---------------------------------------------------------------------------------------
+INT32_MAX = 2**31 - 1  # steps and indices are int32 inside the compiled programs
+
+
+def check_count(value, name: str, least: int = 1, most: int = INT32_MAX, hint: str = "") -> int:
+    """`value` as an int, or one sentence if it is not a whole number in [least, most] (NaN,
+    infinity, 2.5 and 10**30 included: the compiled loops count in int32)."""
+    try:
+        whole = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) \
+            and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if not whole or not least <= int(value) <= most:
+        raise QlearnError(f"{name} must be a whole number from {least:,} to {most:,}, got {value!r}"
+                          f"{'; ' + hint if hint else ''}.")
+    return int(value)
+
+
+def check_finite(value, name: str, least: float | None = None, most: float | None = None,
+                 strict: bool = False) -> float:
+    """`value` as a float, or one sentence if it is NaN, infinite or outside [least, most]
+    (`strict`: outside (least, most))."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise QlearnError(f"{name} must be a number, got {value!r}.") from None
+    low_ok = least is None or (number > least if strict else number >= least)
+    high_ok = most is None or (number < most if strict else number <= most)
+    if not math.isfinite(number) or not (low_ok and high_ok):
+        if least is not None and most is not None:
+            bounds = f" in {'(' if strict else '['}{least:g}, {most:g}{')' if strict else ']'}"
+        elif least == 0 and strict:
+            bounds = " above 0 (positive)"
+        elif least is not None:
+            bounds = f" {'above' if strict else 'at least'} {least:g}"
+        else:
+            bounds = "" if most is None else f" {'below' if strict else 'at most'} {most:g}"
+        raise QlearnError(f"{name} must be a finite number{bounds}, got {value!r}.")
+    return number

@@ -9,6 +9,10 @@ Marsaglia-Tsang rejects a candidate with probability under 5 % (at shape 1; far 
 shapes). The first candidate of every element comes from the block; the few rejected elements are
 redrawn from a small shared pool of fresh candidates in a `while_loop` that runs only while some
 element is still rejected, so the result is exact, not an approximation.
+
+No shape can make that loop spin: a shape below 1 or NaN (a posterior fed rewards outside
+[0, 1]) is never accepted by Marsaglia-Tsang, so such elements are NaN at once, and the loop is
+bounded by `max_retry_rounds` besides (far more rounds than valid shapes ever need).
 """
 
 from __future__ import annotations
@@ -74,19 +78,32 @@ def gamma(shape: jax.Array, z: jax.Array, u: jax.Array, key: jax.Array) -> jax.A
     """
     if not isinstance(z, (list, tuple)) and z.ndim == shape.ndim:
         z, u = [z], [u]
+    valid = shape >= 1.0  # False for NaN too: those are NaN at once instead of retried for ever
     draw, ok = _marsaglia_tsang(shape, z[0], u[0])
     for k in range(1, len(z)):
         candidate, accepted = _marsaglia_tsang(shape, z[k], u[k])
         draw = jnp.where(ok, draw, candidate)
         ok = ok | accepted
-    flat = _retry(shape.reshape(-1), draw.reshape(-1), ok.reshape(-1), key)
-    return flat.reshape(shape.shape)
+    flat = _retry(shape.reshape(-1), draw.reshape(-1), (ok | ~valid).reshape(-1), key)
+    return jnp.where(valid, flat.reshape(shape.shape), jnp.nan)
+
+
+def max_retry_rounds(elements: int) -> int:
+    """The retry loop's bound for a batch of `elements` gamma draws.
+
+    Each round offers POOL fresh candidates, each accepted with probability over 95 % at a valid
+    shape, so even a batch rejected whole needs about elements / (0.95 POOL) rounds; twice that
+    plus 64 is never reached by valid shapes (the chance is below 1e-30) and ends any other loop.
+    """
+    return 2 * -(-elements // POOL) + 64
 
 
 def _retry(shape, draw, ok, key):
     """Redraw rejected elements from pools of POOL fresh candidates until all are accepted."""
+    rounds = max_retry_rounds(shape.size)
+
     def still_rejected(carry):
-        return ~jnp.all(carry[1])
+        return ~jnp.all(carry[1]) & (carry[2] < rounds)
 
     def redraw(carry):
         draw, ok, round_ = carry
@@ -99,8 +116,8 @@ def _retry(shape, draw, ok, key):
         fixed = ~ok & (rank < POOL) & accepted
         return jnp.where(fixed, candidate, draw), ok | fixed, round_ + 1
 
-    draw, _, _ = jax.lax.while_loop(still_rejected, redraw, (draw, ok, jnp.int32(0)))
-    return draw
+    draw, ok, _ = jax.lax.while_loop(still_rejected, redraw, (draw, ok, jnp.int32(0)))
+    return jnp.where(ok, draw, jnp.nan)
 
 
 def beta(a: jax.Array, b: jax.Array, bits: jax.Array, key: jax.Array) -> jax.Array:

@@ -26,6 +26,7 @@ import numpy as np
 from scipy import stats
 
 from qlearn.errors import QlearnError
+from qlearn.limits import check_count, check_finite, check_fits, dense_table_bytes
 
 CORRECTIONS = ("bonferroni", "sidak", None)
 VARIANCES = ("pooled", "baseline", "arcsine")
@@ -48,22 +49,18 @@ def check_rates(rates: Sequence[float], name: str = "click rates") -> np.ndarray
 
 
 def _check_probability(value: float, name: str) -> float:
-    value = float(value)
+    value = check_finite(value, name)
     if not (0.0 < value < 1.0):
         raise QlearnError(f"{name} must lie strictly between 0 and 1, got {value:g}.")
     return value
 
 
 def _check_horizon(horizon: int) -> int:
-    if int(horizon) != horizon or horizon < 1:
-        raise QlearnError(f"The horizon must be a whole number of impressions of at least 1, got {horizon}.")
-    return int(horizon)
+    return check_count(horizon, "The horizon (impressions per run)", hint="e.g. --horizon 100000")
 
 
 def _check_runs(runs: int) -> int:
-    if int(runs) != runs or runs < 1:
-        raise QlearnError(f"runs must be a whole number of at least 1, got {runs}.")
-    return int(runs)
+    return check_count(runs, "runs", hint="e.g. --runs 1000")
 
 
 def _check_choice(value, allowed, name):
@@ -136,11 +133,8 @@ def plan(baseline_rate: float, min_detectable_effect: float, alpha: float = 0.05
     power = _check_probability(power, "power")
     if power <= alpha / 2:
         raise QlearnError(f"power {power:g} must exceed alpha/2 = {alpha / 2:g}; power is usually 0.8 or 0.9.")
-    if int(n_arms) != n_arms or n_arms < 2:
-        raise QlearnError(f"An A/B test needs at least 2 arms, got n_arms={n_arms}.")
-    effect = float(min_detectable_effect)
-    if not effect > 0:
-        raise QlearnError(f"The minimum detectable effect must be positive, got {effect:g}.")
+    check_count(n_arms, "n_arms (an A/B test compares at least 2 arms)", least=2)
+    effect = check_finite(min_detectable_effect, "The minimum detectable effect", least=0.0, strict=True)
     delta = effect * baseline_rate if relative else effect
     target = baseline_rate + delta
     if not target < 1.0:
@@ -226,7 +220,7 @@ def analyse(clicks: Sequence[float], impressions: Sequence[float], alpha: float 
                           f"{impressions_.size} impressions.")
     if clicks_.size < 2:
         raise QlearnError("An A/B test compares at least two arms; give two or more click counts.")
-    if np.any(impressions_ < 1) or np.any(np.isnan(impressions_)):
+    if np.any(impressions_ < 1) or not np.all(np.isfinite(impressions_)):
         raise QlearnError(f"Every arm needs at least one impression; got impressions {impressions_.tolist()}.")
     if np.any(clicks_ < 0) or np.any(clicks_ > impressions_) or np.any(np.isnan(clicks_)):
         raise QlearnError(f"Clicks must lie between 0 and the arm's impressions; got clicks {clicks_.tolist()} "
@@ -308,6 +302,10 @@ def simulate_ab_test(rates: Sequence[float], horizon: int, runs: int, key, plan:
     arms = rates_.size
     if not 0 <= control < arms:
         raise QlearnError(f"The control arm {control} is not one of the {arms} arms (0 to {arms - 1}).")
+    # The regret curve and its step counter are [horizon] float64 arrays (four of them at once
+    # while it is built); the clicks are [runs, arms].
+    check_fits(dense_table_bytes(horizon, 1, copies=4) + dense_table_bytes(runs, arms, copies=6),
+               f"simulating the A/B test ({runs:,} runs x {horizon:,} impressions)", "give a shorter --horizon")
     if plan is None:
         plan = default_plan(rates_, control)
     per_arm = plan.per_arm if isinstance(plan, Plan) else int(plan)

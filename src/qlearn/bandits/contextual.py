@@ -35,8 +35,9 @@ from flax import struct
 
 from qlearn import exploration
 from qlearn.bandits import _sampling
-from qlearn.bandits.simulate import SimResult, check_sizes, compiler_options, split_runs, step_keys
+from qlearn.bandits.simulate import SimResult, check_memory, check_sizes, compiler_options, split_runs, step_keys
 from qlearn.errors import QlearnError
+from qlearn.limits import check_finite
 
 DEVICES = ("mobile", "desktop", "tablet")
 AGES = ("18-24", "25-34", "35-54", "55+")
@@ -160,7 +161,8 @@ def _posterior_sampling(draw: Callable):
 @dataclasses.dataclass(frozen=True)
 class ContextualStrategy:
     """A contextual strategy: init(n_arms, n_features), select(state, x, key, t), update(state, x, arm,
-    reward), probs(state, x, t, key); batch_select(states, xs, key, t) for R runs at once, if faster."""
+    reward), probs(state, x, t, key); batch_select(states, xs, key, t) for R runs at once, if faster;
+    bernoulli_only: it models click rates (a Beta posterior), so rewards must lie in [0, 1]."""
 
     name: str
     init: Callable
@@ -168,6 +170,7 @@ class ContextualStrategy:
     update: Callable
     probs: Callable
     batch_select: Callable | None = None
+    bernoulli_only: bool = False
 
     def select_many(self, states, xs, key, t):
         """[R] arms for R runs' states and contexts xs [R, d]."""
@@ -224,8 +227,7 @@ def _argmax_random_ties(scores, key):
 
 def linucb(alpha: float = 1.0) -> ContextualStrategy:
     """Disjoint LinUCB: the arm with the largest theta_a . x + alpha sqrt(x^T A_a^-1 x)."""
-    if alpha < 0:
-        raise QlearnError(f"LinUCB alpha must be >= 0, got {alpha}.")
+    alpha = check_finite(alpha, "LinUCB alpha", least=0.0)
 
     def scores(state, x):
         mean, variance = _linear_stats(state, x)
@@ -250,6 +252,8 @@ def linear_thompson(v: float = 0.5) -> ContextualStrategy:
     Only x . theta_a matters, and it is N(theta_hat_a . x, v^2 x^T A_a^-1 x) exactly, so one normal
     per arm replaces a d-dimensional draw.
     """
+    v = check_finite(v, "linear Thompson's v", least=0.0)
+
     def draw(state, x, key, shape=()):
         mean, variance = _linear_stats(state, x)
         noise = jax.random.normal(key, (*shape, *mean.shape))
@@ -294,7 +298,8 @@ def segment_thompson(segment_fn: Callable = segment_of, n_segments: int = N_SEGM
     def update(state, x, arm, reward):
         return segment_update(state, segment_fn(x), arm, reward)
 
-    return ContextualStrategy("segment-thompson", _segment_init({}, n_segments), select, update, probs, batch_select)
+    return ContextualStrategy("segment-thompson", _segment_init({}, n_segments), select, update, probs, batch_select,
+                              bernoulli_only=True)
 
 
 def q_table_epsilon_greedy(epsilon: float = 0.1, alpha: float | None = None, segment_fn: Callable = segment_of,
@@ -304,8 +309,9 @@ def q_table_epsilon_greedy(epsilon: float = 0.1, alpha: float | None = None, seg
     With gamma = 0 the Q-learning target is just the reward, so Q(s, a) += alpha (r - Q(s, a));
     alpha None uses 1/N(s, a) (sample averages).
     """
-    if not 0.0 <= epsilon <= 1.0:
-        raise QlearnError(f"epsilon must be in [0, 1], got {epsilon}.")
+    epsilon = check_finite(epsilon, "epsilon", 0.0, 1.0)
+    if alpha is not None:
+        alpha = check_finite(alpha, "alpha", 0.0, 1.0)
     params = {"epsilon": jnp.float32(epsilon)} | ({} if alpha is None else {"alpha": jnp.float32(alpha)})
 
     def select(state, x, key, t):
@@ -381,6 +387,8 @@ def simulate(env: AdClickSimulator, strategy: ContextualStrategy, horizon: int, 
     `clicks_lost` is the regret in expected clicks (the pseudo-regret).
     """
     check_sizes(horizon, runs)
+    check_memory(env.n_arms, lambda: strategy.init(env.n_arms, env.n_features), horizon, runs,
+                 f"simulating {strategy.name}")
     mesh = split_runs(runs)
     if mesh is None:
         program = jax.jit(_block(env, strategy, horizon, runs, False))

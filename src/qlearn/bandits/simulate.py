@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn import limits
 from qlearn.bandits import arms as arms_lib
 from qlearn.bandits import regret as regret_lib
 from qlearn.bandits.strategies import Strategy
@@ -83,11 +84,36 @@ class SimResult:
 
 
 def check_sizes(horizon: int, runs: int) -> None:
-    """One sentence for a horizon or a run count below 1."""
-    if int(horizon) != horizon or horizon < 1:
-        raise QlearnError(f"horizon must be a whole number of steps >= 1, got {horizon}.")
-    if int(runs) != runs or runs < 1:
-        raise QlearnError(f"runs must be a whole number >= 1, got {runs}.")
+    """One sentence for a horizon or a run count that is not a whole number from 1 to 2^31 - 1
+    (NaN, infinity and 10**30 included: steps are int32 inside the compiled scan)."""
+    limits.check_count(horizon, "horizon (steps per run)", hint="e.g. --horizon 10000")
+    limits.check_count(runs, "runs", hint="e.g. --runs 1000")
+
+
+def check_memory(n_arms: int, init, horizon: int, runs: int, what: str) -> None:
+    """Refuse, before compiling, a simulation whose arrays cannot fit in memory.
+
+    `init` () -> one run's strategy state; it is traced abstractly (`jax.eval_shape`), so its
+    size costs nothing to learn, whatever it is.
+    """
+    state_bytes = limits.pytree_bytes(jax.eval_shape(init))
+    limits.check_fits(limits.bandit_simulation_bytes(n_arms, horizon, runs, state_bytes),
+                      f"{what} ({runs:,} runs x {horizon:,} steps x {n_arms:,} arms)",
+                      "give fewer --runs or a shorter --horizon")
+
+
+def check_rewards_fit(bandit: arms_lib.Bandit, strategy: Strategy) -> None:
+    """A strategy that models click rates (a Beta posterior, a Bernoulli KL) needs rewards in [0, 1]."""
+    if not strategy.bernoulli_only:
+        return
+    table = None if bandit.table is None else np.asarray(bandit.table)
+    if bandit.kind not in ("bernoulli", "table"):
+        raise QlearnError(f"strategy {strategy.name} models click rates in [0, 1] and cannot run on {bandit.kind} "
+                          f"rewards; use thompson-gaussian, ucb or epsilon-greedy instead.")
+    if table is not None and not ((table >= 0) & (table <= 1)).all():
+        raise QlearnError(f"strategy {strategy.name} models click rates in [0, 1], but the reward table holds values "
+                          f"from {table.min():g} to {table.max():g}; rescale them to [0, 1] or use "
+                          f"thompson-gaussian, ucb or epsilon-greedy.")
 
 
 def compiler_options() -> dict:
@@ -168,6 +194,7 @@ def _one_block(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: 
 def compile_simulation(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: int, key):
     """The compiled program (key) -> (per-run dict, summed regret curve), and its compile time."""
     check_sizes(horizon, runs)
+    check_memory(bandit.n_arms, lambda: strategy.init(bandit.n_arms), horizon, runs, f"simulating {strategy.name}")
     mesh = split_runs(runs)
     if mesh is None:
         block, _ = _one_block(bandit, strategy, horizon, runs)
@@ -186,9 +213,7 @@ def compile_simulation(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int
 
 def run(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: int, key) -> SimResult:
     """Simulate `runs` independent runs of `horizon` steps of `strategy` on `bandit`."""
-    if strategy.bernoulli_only and bandit.kind not in ("bernoulli", "table"):
-        raise QlearnError(f"strategy {strategy.name} models click rates in [0, 1] and cannot run on {bandit.kind} "
-                          f"rewards; use thompson-gaussian, ucb or epsilon-greedy instead.")
+    check_rewards_fit(bandit, strategy)
     compiled, compile_seconds = compile_simulation(bandit, strategy, horizon, runs, key)
     started = time.perf_counter()
     per_run, curve = jax.block_until_ready(compiled(key))

@@ -47,6 +47,7 @@ from flax import struct
 from qlearn import exploration
 from qlearn.bandits import _sampling
 from qlearn.errors import QlearnError
+from qlearn.limits import check_count, check_finite
 
 PROBS_SAMPLES = 1000  # posterior draws behind a Monte Carlo `probs`
 
@@ -210,6 +211,9 @@ def epsilon_greedy(epsilon: float = 0.1, decay: float | None = None, min_epsilon
     Without `decay` epsilon stays constant (and `min_epsilon` is ignored).
     """
     _check_unit("epsilon", epsilon)
+    _check_unit("min_epsilon", min_epsilon)
+    if decay is not None:
+        _check_unit("the epsilon decay factor", decay)
     name = f"epsilon-greedy:{epsilon:g}" if decay is None else f"epsilon-decay:{decay:g}"
     params = _params(epsilon=epsilon, decay=1.0 if decay is None else decay,
                      min_epsilon=0.0 if decay is None else min_epsilon)
@@ -225,8 +229,7 @@ def epsilon_greedy(epsilon: float = 0.1, decay: float | None = None, min_epsilon
 
 def softmax(tau: float = 0.1) -> Strategy:
     """Boltzmann exploration: arm a with probability proportional to exp(Q_a / tau)."""
-    if not tau > 0:
-        raise QlearnError(f"softmax temperature must be above 0, got {tau}.")
+    tau = check_finite(tau, "the softmax temperature", least=0.0, strict=True)
 
     def select(state, key, t):
         return exploration.boltzmann(state.values, jax.random.uniform(key), state.params["tau"])
@@ -246,6 +249,7 @@ def ucb_index(state: ArmState, t) -> jax.Array:
 
 def ucb(c: float = 2.0) -> Strategy:
     """Sutton & Barto's UCB: argmax Q + c sqrt(ln t / N), each untried arm first."""
+    c = check_finite(c, "the UCB exploration constant c", least=0.0)
     return _greedy_strategy(f"ucb:{c:g}", _params(c=c), ucb_index)
 
 
@@ -279,6 +283,7 @@ def kl_ucb_index(state: ArmState, t, iterations: int = 24) -> jax.Array:
 
 def kl_ucb(c: float = 0.0) -> Strategy:
     """KL-UCB for rewards in [0, 1] (Garivier & Cappe 2011); c = 0 as they recommend in practice."""
+    c = check_finite(c, "the KL-UCB constant c", least=0.0)
     return _greedy_strategy(f"kl-ucb:{c:g}", _params(c=c), kl_ucb_index, bernoulli_only=True)
 
 
@@ -309,6 +314,7 @@ def bayes_ucb_index(state: ArmState, t) -> jax.Array:
 
 def bayes_ucb(c: float = 0.0) -> Strategy:
     """Bayes-UCB of Kaufmann, Cappe & Garivier (2012) on a Beta(1, 1) prior (rewards in [0, 1])."""
+    c = check_finite(c, "the Bayes-UCB constant c", least=0.0)
     return _greedy_strategy(f"bayes-ucb:{c:g}", _params(c=c, prior_alpha=1.0, prior_beta=1.0), bayes_ucb_index,
                             bernoulli_only=True)
 
@@ -349,9 +355,8 @@ def thompson(prior_alpha: float = 1.0, prior_beta: float = 1.0) -> Strategy:
 
     The posterior after S clicks in N pulls is Beta(prior_alpha + S, prior_beta + N - S).
     """
+    prior_alpha, prior_beta = _check_beta_prior(prior_alpha, prior_beta)
     small = min(prior_alpha, prior_beta) < 1
-    if not min(prior_alpha, prior_beta) > 0:
-        raise QlearnError(f"Beta prior parameters must be above 0, got {prior_alpha} and {prior_beta}.")
     return _thompson_strategy("thompson", _params(prior_alpha=prior_alpha, prior_beta=prior_beta),
                               sample_average_update, small)
 
@@ -359,6 +364,7 @@ def thompson(prior_alpha: float = 1.0, prior_beta: float = 1.0) -> Strategy:
 def discounted_thompson(gamma: float = 0.99, prior_alpha: float = 1.0, prior_beta: float = 1.0) -> Strategy:
     """Thompson sampling on discounted counts, for click rates that drift (Raj & Kalyani 2017)."""
     _check_unit("gamma", gamma)
+    prior_alpha, prior_beta = _check_beta_prior(prior_alpha, prior_beta)
     params = _params(gamma=gamma, prior_alpha=prior_alpha, prior_beta=prior_beta)
     return _thompson_strategy(f"discounted-thompson:{gamma:g}", params, discounted_update,
                               min(prior_alpha, prior_beta) < 1)
@@ -377,6 +383,9 @@ def thompson_gaussian(noise_std: float = 1.0, prior_mean: float = 0.0, prior_std
     The posterior after N pulls summing to S has precision 1/prior_var + N/noise_var and mean
     (prior_mean/prior_var + S/noise_var) / precision. The defaults fit the Sutton-Barto testbed.
     """
+    noise_std = check_finite(noise_std, "the reward noise std", least=0.0, strict=True)
+    prior_std = check_finite(prior_std, "the prior std", least=0.0, strict=True)
+    prior_mean = check_finite(prior_mean, "the prior mean")
     params = _params(noise_var=noise_std**2, prior_mean=prior_mean, prior_var=prior_std**2)
 
     def draw(state, key, shape):
@@ -399,15 +408,17 @@ def thompson_gaussian(noise_std: float = 1.0, prior_mean: float = 0.0, prior_std
 
 def optimistic(q0: float = 5.0, alpha: float | None = 0.1) -> Strategy:
     """Greedy from optimistic initial values q0, step size alpha (None: sample averages)."""
+    q0 = check_finite(q0, "the optimistic initial value q0")
+    if alpha is not None:
+        alpha = check_finite(alpha, "the step size alpha", 0.0, 1.0)
     params = _params(q0=q0) if alpha is None else _params(q0=q0, alpha=alpha)
     return _greedy_strategy(f"optimistic:{q0:g}", params, lambda state, t: state.values, initial_value=q0)
 
 
 def sliding_window_ucb(window: int = 1000, c: float = math.sqrt(2.0)) -> Strategy:
     """UCB on the last `window` pulls: Q_W + c sqrt(ln min(t, W) / N_W) (Garivier & Moulines 2011)."""
-    if int(window) != window or window < 1:
-        raise QlearnError(f"the sliding window must be a whole number of pulls >= 1, got {window}.")
-    window = int(window)
+    window = check_count(window, "the sliding window (pulls)", hint="e.g. sw-ucb:1000")
+    c = check_finite(c, "the UCB exploration constant c", least=0.0)
 
     def index(state, t):
         horizon = jnp.minimum(jnp.asarray(t, jnp.float32), float(window))
@@ -418,13 +429,18 @@ def sliding_window_ucb(window: int = 1000, c: float = math.sqrt(2.0)) -> Strateg
 
 
 def _check_unit(name, value):
-    if not 0.0 <= value <= 1.0:
-        raise QlearnError(f"{name} must be in [0, 1], got {value}.")
+    check_finite(value, name, 0.0, 1.0)
+
+
+def _check_beta_prior(prior_alpha, prior_beta) -> tuple[float, float]:
+    return (check_finite(prior_alpha, "the Beta prior's alpha", least=0.0, strict=True),
+            check_finite(prior_beta, "the Beta prior's beta", least=0.0, strict=True))
 
 
 # -- the CLI spelling ----------------------------------------------------------------------------
 def _whole(value):
-    return int(value)
+    """A whole number as an int; anything else (2.5, inf) as it is, for the constructor to refuse."""
+    return int(value) if float(value).is_integer() else value
 
 
 # name -> (constructor, default parameter or None when it takes none, parameter converter)
