@@ -146,6 +146,71 @@ def greedy_policy(q, atol: float = 0.0) -> np.ndarray:
     return np.argmax(q >= best - atol, axis=1).astype(np.int64)
 
 
+def progressing_greedy_policy(table: TransitionTable, q, atol: float = TIE_TOLERANCE) -> np.ndarray:
+    """Among the greedy actions of `q` [S, A], those that end the episode soonest: [S] int64.
+
+    At gamma=1 many actions can tie: on FrozenLake 8x8 every safe state is worth 1 (the goal is
+    reached with probability 1 eventually), so walking into a wall ties with the best move and
+    the first-index greedy policy can wait forever and score 0. Restricted to the greedy actions
+    (within `atol` of the best), this finds the policy of least expected episode length:
+
+    1. a proper start, by levels (the attractor construction of probabilistic model checking):
+       a greedy action that can end the episode, else one that can reach a lower level;
+    2. policy iteration on the expected steps to the end, which from a proper start stays proper
+       and converges to the quickest one (Bertsekas's stochastic shortest path).
+
+    Every state with a level then ends its episode with probability 1 or reaches a state without
+    one, so the policy attains the values `q` is greedy for. States without a level (no greedy
+    action ever ends an episode) keep the first greedy action.
+    """
+    model = _model(table)
+    q = np.asarray(q, np.float64)
+    greedy = q >= q.max(axis=1, keepdims=True) - atol  # [S, A]
+    policy, level = _proper_start(model, greedy, greedy_policy(q, atol))
+    ending = np.isfinite(level)
+    for _ in range(model.n_states + 1):  # policy iteration ends within a few sweeps; this bounds it
+        steps = _expected_steps(model, policy, ending)
+        # expected steps of each action: 1 + the steps of the states it goes on to (inf: none)
+        after = np.where(model.terminated, 0.0, steps[model.next_state])
+        action_steps = 1.0 + np.where(model.probs > 0, model.probs * after, 0.0).sum(axis=-1)
+        action_steps = np.where(greedy, action_steps, np.inf)
+        current = np.take_along_axis(action_steps, policy[:, None], axis=1)[:, 0]
+        better = ending & (action_steps.min(axis=1) < current - 1e-9 * np.maximum(current, 1.0))
+        if not better.any():
+            break
+        policy[better] = np.argmin(action_steps[better], axis=1)
+    return policy
+
+
+def _proper_start(model: _Model, greedy: np.ndarray, policy: np.ndarray):
+    """(policy [S], level [S]): a greedy action per state that ends the episode or descends a level."""
+    possible = model.probs > 0  # [S, A, K]
+    level = np.full(model.n_states, np.inf)
+    for k in range(1, model.n_states + 1):
+        ends_or_descends = possible & (model.terminated | (level[model.next_state] < k))
+        progress = greedy & ends_or_descends.any(axis=-1) & ~np.isfinite(level)[:, None]  # [S, A]
+        fresh = progress.any(axis=1)
+        if not fresh.any():
+            break
+        policy[fresh] = np.argmax(progress[fresh], axis=1)
+        level[fresh] = k
+    return policy, level
+
+
+def _expected_steps(model: _Model, policy: np.ndarray, ending: np.ndarray) -> np.ndarray:
+    """[S] expected steps to the end of the episode under a deterministic `policy`: a linear
+    solve over the `ending` states (inf elsewhere, and where the policy leaves them)."""
+    chain = _chain(model, np.eye(model.n_actions)[policy])
+    inside = np.flatnonzero(ending)
+    steps = np.full(model.n_states, np.inf)
+    block = chain.continuation[np.ix_(inside, inside)]
+    leaks = chain.continuation[inside].sum(axis=1) - block.sum(axis=1) > 1e-12
+    with np.errstate(all="ignore"):
+        solved = np.linalg.lstsq(np.eye(inside.size) - block, np.ones(inside.size), rcond=None)[0]
+    steps[inside] = np.where(leaks | (solved < 0), np.inf, solved)
+    return steps
+
+
 def value_iteration(
     table: TransitionTable, gamma: float = 0.99, tol: float = 1e-10, max_iters: int = 100_000
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -472,7 +537,8 @@ def solve(
     gamma = _check_gamma(gamma)
     max_steps = _check_max_steps(max_steps)
     q, v = value_iteration(table, gamma)
-    policy = greedy_policy(q, atol=TIE_TOLERANCE)
+    # Below gamma=1 discounting already prefers the quickest of tied routes; at 1 it cannot.
+    policy = progressing_greedy_policy(table, q) if gamma == 1.0 else greedy_policy(q, atol=TIE_TOLERANCE)
     greedy = evaluate_policy(table, policy, max_steps)
     n_states, n_actions = q.shape
     random = evaluate_policy(table, np.full((n_states, n_actions), 1.0 / n_actions), max_steps)

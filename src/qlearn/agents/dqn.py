@@ -35,6 +35,7 @@ from qlearn import exploration
 from qlearn.agents import replay as replay_lib
 from qlearn.agents import td
 from qlearn.agents.base import Transition
+from qlearn.agents.memory import check_dqn_memory
 from qlearn.agents.networks import build_network, encode_observations
 from qlearn.errors import QlearnError
 from qlearn.schedules import Schedule, as_schedule
@@ -218,6 +219,7 @@ class DQNAgent:
         if self.network is None:
             c = self.config
             object.__setattr__(self, "network", build_network(self.spec.n_actions, c.hidden, c.dueling, c.linear))
+        check_dqn_memory(self.config, self.spec, self.network)  # one lane; the training code checks all
 
     # -- the protocol the training loop and evaluation use ---------------------------------------
     name = property(lambda self: self.rule)

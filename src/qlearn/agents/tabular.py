@@ -8,6 +8,7 @@ nothing, a truncated one is bootstrapped as usual.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +16,7 @@ from flax import struct
 
 from qlearn import exploration
 from qlearn.agents.base import Transition
+from qlearn.limits import check_finite
 from qlearn.schedules import Schedule, as_schedule
 
 RULES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
@@ -88,6 +90,11 @@ class TabularAgent:
     exploration: str = "epsilon-greedy"
     initial_q: float = 0.0
     tie_break: str = "random"
+
+    def __post_init__(self):
+        # A temperature given as a number is checked here; schedules and grids are the config's.
+        if isinstance(self.temperature, numbers.Real):
+            check_finite(self.temperature, "the Boltzmann temperature", least=0.0, strict=True)
 
     @property
     def name(self) -> str:

@@ -27,6 +27,7 @@ all four estimate the same thing: the mean reward of the policy over the rounds 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
@@ -36,6 +37,7 @@ import pandas as pd
 from scipy import stats
 
 from qlearn.errors import QlearnError
+from qlearn.limits import INT32_MAX, check_finite, check_fits, dense_table_bytes, pytree_bytes
 
 ESTIMATORS = ("replay", "ips", "snips", "dr")
 REWARD_MODELS = ("ridge", "mean")
@@ -63,8 +65,24 @@ class Log:
         return bool(np.all((self.rewards == 0) | (self.rewards == 1)))
 
 
+def _check_one_hot_width(frame: pd.DataFrame, features: Sequence[str]) -> None:
+    """Refuse text columns whose one-hot encoding (rows x distinct values) cannot fit, before encoding."""
+    widths = {column: int(frame[column].nunique(dropna=False)) for column in features
+              if not (pd.api.types.is_bool_dtype(frame[column]) or pd.api.types.is_numeric_dtype(frame[column]))}
+    if not widths:
+        return
+    widest = max(widths, key=widths.get)
+    width = len(features) + 1 + sum(widths.values())
+    # get_dummies' table, its float copy and the concatenated context matrix
+    check_fits(dense_table_bytes(len(frame), width, copies=3),
+               f"one-hot encoding the log's text columns ({len(frame):,} rows x {width:,} columns; {widest!r} alone "
+               f"has {widths[widest]:,} distinct values)",
+               f"leave {widest!r} out with --features, or group its rare values into one")
+
+
 def _context_matrix(frame: pd.DataFrame, features: Sequence[str]) -> tuple[np.ndarray, list[str]]:
     """Numeric columns as they are, text or categorical columns one-hot; a constant 1 column last."""
+    _check_one_hot_width(frame, features)
     parts, names = [], []
     for column in features:
         values = frame[column]
@@ -110,10 +128,14 @@ def validate_log(frame: pd.DataFrame, features: Optional[Sequence[str]] = None, 
     actions_raw = pd.to_numeric(frame[action], errors="coerce").to_numpy(dtype=np.float64)
     if not np.all(np.isfinite(actions_raw)) or np.any(actions_raw != np.round(actions_raw)) or actions_raw.min() < 0:
         raise QlearnError(f"The {action!r} column must hold whole numbers 0, 1, 2, ... (the shown ad's index).")
+    if actions_raw.max() >= INT32_MAX:
+        raise QlearnError(f"The {action!r} column holds ad {actions_raw.max():g}, beyond the largest ad index "
+                          f"{INT32_MAX - 1:,}; number the ads 0, 1, 2, ... densely.")
     actions = actions_raw.astype(np.int64)
     count = int(actions.max()) + 1 if n_actions is None else int(n_actions)
     if actions.max() >= count:
         raise QlearnError(f"The log shows ad {int(actions.max())}, but there are only {count} ads (0 to {count - 1}).")
+    check_log_memory(len(frame), count, action)
     propensities = pd.to_numeric(frame[propensity], errors="coerce").to_numpy(dtype=np.float64)
     bad = ~((propensities > 0) & (propensities <= 1))
     if bad.any():
@@ -129,6 +151,37 @@ def validate_log(frame: pd.DataFrame, features: Optional[Sequence[str]] = None, 
                feature_names=names)
 
 
+def check_log_memory(n_rounds: int, n_actions: int, action: str = "action") -> None:
+    """Refuse a log whose [rounds, ads] tables cannot fit: the largest ad id sets the ad count, so
+    one id near 10^9 makes every table 10^9 wide. The tables: the policy's probabilities (float32
+    in the pass, float64 after), the reward model's predictions and their products (float64)."""
+    check_fits(dense_table_bytes(n_rounds, n_actions, copies=5),
+               f"evaluating a log of {n_rounds:,} rounds over {n_actions:,} ads (the largest {action!r} id plus one)",
+               f"renumber the ads densely 0 to A-1 (e.g. with pandas.factorize)")
+
+
+def check_rewards(log: Log, policy: "Policy", name: str) -> None:
+    """A policy that models click rates (a Beta posterior) needs rewards in [0, 1]: fed others, its
+    posterior parameters fall below zero, where no Beta distribution exists."""
+    low, high = float(log.rewards.min()), float(log.rewards.max())
+    if getattr(policy, "bernoulli_only", False) and (low < 0 or high > 1):
+        raise QlearnError(f"Policy {name!r} models click rates in [0, 1], but the log's rewards run from {low:g} to "
+                          f"{high:g}; rescale them to [0, 1] (offline.rescale_rewards(log, {low:g}, {high:g})) or "
+                          f"evaluate a strategy for any rewards, such as ucb or epsilon-greedy.")
+
+
+def rescale_rewards(log: Log, low: float, high: float) -> Log:
+    """The log with rewards mapped from the stated range [low, high] onto [0, 1] (a reward outside
+    the range is refused: it would be outside [0, 1] after)."""
+    low, high = check_finite(low, "the reward range's low end"), check_finite(high, "the reward range's high end")
+    if not high > low:
+        raise QlearnError(f"The reward range must have low < high, got [{low:g}, {high:g}].")
+    if log.rewards.min() < low or log.rewards.max() > high:
+        raise QlearnError(f"The log's rewards run from {log.rewards.min():g} to {log.rewards.max():g}, outside the "
+                          f"stated range [{low:g}, {high:g}]; state a range that holds them all.")
+    return dataclasses.replace(log, rewards=(log.rewards - low) / (high - low))
+
+
 # -- policies -------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LearningPolicy:
@@ -142,6 +195,8 @@ class LearningPolicy:
     probs: Callable[[Any, Any, Any, Any], Any]
     update: Callable[[Any, Any, Any, Any], Any]
     name: str = "learning policy"
+    # True when the policy models click rates (a Beta posterior): rewards must lie in [0, 1].
+    bernoulli_only: bool = False
     # False when probs depend on the state alone (not on x or t): the pass then recomputes them
     # only after an update, which makes Thompson's Monte Carlo probabilities affordable on a long log.
     probs_vary_each_round: bool = True
@@ -156,12 +211,14 @@ def from_strategy(strategy, name: str = "strategy") -> LearningPolicy:
     return LearningPolicy(init=lambda n_actions, n_features: strategy.init(n_actions),
                           probs=lambda state, x, t, key: strategy.probs(state, t, key),
                           update=lambda state, x, action, reward: strategy.update(state, action, reward), name=name,
-                          probs_vary_each_round=getattr(strategy, "probs_use_time", True))
+                          probs_vary_each_round=getattr(strategy, "probs_use_time", True),
+                          bernoulli_only=getattr(strategy, "bernoulli_only", False))
 
 
 def from_contextual(strategy, name: str = "contextual") -> LearningPolicy:
     """A contextual strategy (init(A, d), probs(state, x, t, key), update(state, x, a, r))."""
-    return LearningPolicy(init=strategy.init, probs=strategy.probs, update=strategy.update, name=name)
+    return LearningPolicy(init=strategy.init, probs=strategy.probs, update=strategy.update, name=name,
+                          bernoulli_only=getattr(strategy, "bernoulli_only", False))
 
 
 def uniform(n_actions: int) -> FixedPolicy:
@@ -242,6 +299,11 @@ def run_policy(log: Log, policy: Policy, key, learn: str = "matched", name: str 
     if learn not in ("matched", "all"):
         raise QlearnError(f"learn {learn!r} is not one of matched, all.")
     if isinstance(policy, LearningPolicy):
+        check_rewards(log, policy, name)
+        state = jax.eval_shape(lambda: policy.init(log.n_actions, log.contexts.shape[1]))
+        check_fits(pytree_bytes(state), f"the state of policy {name!r} ({log.n_actions:,} ads x "
+                                        f"{log.contexts.shape[1]:,} context features)",
+                   "use fewer context columns (--features) or fewer ads")
         return _learning_pass(log, policy, key, learn)
     if not callable(policy):
         raise QlearnError(f"Policy {name!r} is neither a function of the contexts nor a LearningPolicy.")
@@ -256,7 +318,7 @@ def _fit_predict(contexts, actions, rewards, train, n_actions, model: str, ridge
     """Predicted reward [n, A] of every ad for every row, from a model fitted on rows `train`."""
     overall = rewards[train].mean() if train.any() else 0.0
     predictions = np.full((len(contexts), n_actions), overall)
-    for arm in range(n_actions):
+    for arm in np.unique(actions[train]):  # ads never shown keep the overall mean
         rows = train & (actions == arm)
         if not rows.any():
             continue

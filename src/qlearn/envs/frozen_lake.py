@@ -32,6 +32,7 @@ MAPS = {
 LEFT, DOWN, RIGHT, UP = range(4)
 TILES = "SFHG"
 # Gymnasium's registered time limits, by id.
+REGISTERED = "registered"  # max_episode_steps: Gymnasium's registered limit for the map's size
 REGISTERED_LIMITS = {"FrozenLake-v1": 100, "FrozenLake8x8-v1": 200}
 REWARD_THRESHOLDS = {"FrozenLake-v1": 0.70, "FrozenLake8x8-v1": 0.85}
 
@@ -175,9 +176,10 @@ class FrozenLake(TabularEnv):
             drawn unseeded as Gymnasium does; use `generate_random_map(seed=...)` to reproduce one).
         map_name: "4x4" or "8x8".
         is_slippery, success_rate, reward_schedule: as in Gymnasium.
-        max_episode_steps: the time limit; None takes Gymnasium's registered limit for the map's
-            size: 100 for a 4x4 map (FrozenLake-v1), 200 for any other size (FrozenLake8x8-v1).
-            (`qlearn.envs.make(id, ...)` uses the limit registered for `id`, as gymnasium.make does.)
+        max_episode_steps: the time limit; None lifts it (as for Taxi); by default ("registered")
+            Gymnasium's registered limit for the map's size: 100 for a 4x4 map (FrozenLake-v1),
+            200 for any other size (FrozenLake8x8-v1). (`qlearn.envs.make(id, ...)` uses the
+            limit registered for `id`, as gymnasium.make does.)
     """
 
     def __init__(
@@ -187,7 +189,7 @@ class FrozenLake(TabularEnv):
         is_slippery: bool = True,
         success_rate: float = 1.0 / 3.0,
         reward_schedule=(1, 0, 0),
-        max_episode_steps: int | None = None,
+        max_episode_steps: int | None | str = REGISTERED,
     ):
         if desc is None and map_name is None:
             desc = generate_random_map()
@@ -202,9 +204,10 @@ class FrozenLake(TabularEnv):
         self.success_rate = check_probability("success_rate", success_rate)
         self.reward_schedule = _check_schedule(reward_schedule)
         env_id = "FrozenLake8x8-v1" if desc is None and map_name == "8x8" else "FrozenLake-v1"
-        max_steps = check_max_steps(max_episode_steps)
-        if max_episode_steps is None:
+        if isinstance(max_episode_steps, str) and max_episode_steps == REGISTERED:
             max_steps = 100 if board.shape == (4, 4) else 200
+        else:
+            max_steps = check_max_steps(max_episode_steps)
         kwargs = {} if desc is None else {"desc": list(self.desc)}
         if not self.is_slippery:
             kwargs["is_slippery"] = False
