@@ -94,6 +94,8 @@ def _limit_source() -> str:
 
 def format_bytes(nbytes: float) -> str:
     """1536 -> "1.5 KiB"; very large numbers stay readable ("3.7e+06 TiB")."""
+    if not math.isfinite(nbytes):
+        return "an unknown amount"
     for unit, size in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
         if nbytes >= size:
             value = nbytes / size
