@@ -113,8 +113,8 @@ def check_fits(nbytes: float, what: str, hint: str) -> None:
     """
     limit = max_memory_bytes()
     if not nbytes <= limit:  # also refuses a NaN estimate
-        raise QlearnError(f"{what[:1].upper()}{what[1:]} would take {format_bytes(nbytes)} of memory, more than the limit of "
-                          f"{format_bytes(limit)} ({_limit_source()}); {hint}, or raise the limit with "
+        raise QlearnError(f"{what[:1].upper()}{what[1:]} would take {format_bytes(nbytes)} of memory, more than the "
+                          f"limit of {format_bytes(limit)} ({_limit_source()}); {hint}, or raise the limit with "
                           f"{ENV_VAR}=64G.")
 
 

@@ -107,7 +107,8 @@ def read_json(path, *, max_bytes: int = JSON_MAX_BYTES, max_depth: int = JSON_MA
         value = json.loads(text)
     except json.JSONDecodeError as error:
         cut = error.pos >= len(text.rstrip())
-        problem = "ends before its JSON does" if cut else f"is not valid JSON ({error.msg} at line {error.lineno}, column {error.colno})"
+        where = f"{error.msg} at line {error.lineno}, column {error.colno}"
+        problem = "ends before its JSON does" if cut else f"is not valid JSON ({where})"
         raise _fail(path, what, problem, hint or (CUT_HINT if cut else "")) from None
     except RecursionError:  # the C parser's own limit, far deeper than max_depth
         raise _fail(path, what, f"is nested deeper than {max_depth} levels", hint) from None
@@ -158,7 +159,7 @@ def _read_npy_stream(handle, path, what, size: int, *, max_bytes, dtype_kinds, n
             raise ValueError(f"unsupported .npy version {major}")
         read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
         header = read_header(handle)
-    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as error:
+    except Exception as error:  # noqa: BLE001  (numpy's header parser raises tokenize and syntax errors too)
         detail = str(error).splitlines()[0][:120] if str(error) else type(error).__name__
         raise _fail(path, what, f"is not a .npy array ({detail})") from None
     claimed_shape, fortran_order, dtype = header
@@ -167,7 +168,8 @@ def _read_npy_stream(handle, path, what, size: int, *, max_bytes, dtype_kinds, n
                            dtype_kinds=dtype_kinds, ndim=ndim, expect_shape=shape)
     data = handle.read(nbytes)
     if len(data) < nbytes:
-        raise _fail(path, what, f"is truncated: its header claims {nbytes:,} bytes of data but only {len(data):,} follow")
+        raise _fail(path, what, f"is truncated: its header claims {nbytes:,} bytes of data but only {len(data):,} "
+                                f"follow")
     order = "F" if fortran_order else "C"
     array = np.frombuffer(data, dtype=dtype).reshape(claimed_shape, order=order).copy()
     if finite and array.dtype.kind == "f" and not np.all(np.isfinite(array)):
@@ -223,7 +225,8 @@ def _read_members(archive, path, what, *, max_bytes, max_members, members, dtype
                     else f"holds the unexpected array {sorted(set(names) - set(members))[0]!r}")
     total = sum(info.file_size for info in infos)
     if total > max_bytes:
-        raise _fail(path, what, f"claims {format_bytes(total)} of arrays, more than the {format_bytes(max_bytes)} allowed")
+        raise _fail(path, what, f"claims {format_bytes(total)} of arrays, more than the {format_bytes(max_bytes)} "
+                                f"allowed")
     arrays = {}
     for name, info in zip(names, infos):
         try:

@@ -69,5 +69,5 @@ def check_dqn_memory(config, spec, network, lanes: int = 1) -> None:
     if parameters is not None:
         parts.append(f"a network of {parameters:,.0f} parameters ({limits.format_bytes(weights)} with its copies)")
     lane_text = f"{lanes:,} lanes (seeds x grid points) of " if lanes > 1 else ""
-    limits.check_fits((buffer + weights) * lanes, f"a DQN with {lane_text}{' and '.join(parts) or 'its state'}",
-                      "give a smaller --buffer-size or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else ""))
+    hint = "give a smaller --buffer-size or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else "")
+    limits.check_fits((buffer + weights) * lanes, f"a DQN with {lane_text}{' and '.join(parts) or 'its state'}", hint)

@@ -23,6 +23,7 @@ from typing import Optional
 import pandas as pd
 
 from qlearn.errors import QlearnError
+from qlearn.safe_files import read_csv
 
 CAMPAIGNS = ("all", "men", "women")
 BEHAVIOR_POLICIES = ("random", "bts")
@@ -80,11 +81,9 @@ def open_bandit(campaign: str = "all", behavior_policy: str = "random", path: Op
         raise QlearnError(f"behavior_policy {behavior_policy!r} is not one of {', '.join(BEHAVIOR_POLICIES)} "
                           f"(uniform random or Bernoulli Thompson sampling).")
     folder = _find(path, behavior_policy, campaign)
-    raw = pd.read_csv(folder / f"{campaign}.csv", index_col=0)
     needed = ["timestamp", "item_id", "position", "click", "propensity_score", *USER_FEATURES]
-    missing = [c for c in needed if c not in raw.columns]
-    if missing:
-        raise QlearnError(f"{folder / f'{campaign}.csv'} is not an Open Bandit Dataset log: it has no {missing[0]!r} column.")
+    raw = read_csv(folder / f"{campaign}.csv", columns=needed, what="Open Bandit Dataset log", index_col=0,
+                   numeric=["item_id", "position", "click", "propensity_score"])
     affinity = [c for c in raw.columns if c.startswith("user-item_affinity_")]
     frame = pd.DataFrame({
         "round": range(len(raw)),
@@ -99,7 +98,8 @@ def open_bandit(campaign: str = "all", behavior_policy: str = "random", path: Op
     for column in affinity:
         frame[column.replace("-", "_")] = raw[column].to_numpy()
     items_file = folder / "item_context.csv"
-    items = pd.read_csv(items_file, index_col=0) if items_file.is_file() else pd.DataFrame({"item_id": []})
+    items = (read_csv(items_file, what="Open Bandit Dataset item table", index_col=0) if items_file.is_file()
+             else pd.DataFrame({"item_id": []}))
     n_actions = max(int(frame["action"].max()) + 1, len(items), len(affinity))
     return BanditData(frame=frame, n_actions=n_actions, n_rounds=len(frame), behavior_policy=behavior_policy,
                       campaign=campaign, feature_columns=[*USER_FEATURES, "position"], items=items,

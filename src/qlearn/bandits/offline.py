@@ -157,7 +157,7 @@ def check_log_memory(n_rounds: int, n_actions: int, action: str = "action") -> N
     in the pass, float64 after), the reward model's predictions and their products (float64)."""
     check_fits(dense_table_bytes(n_rounds, n_actions, copies=5),
                f"evaluating a log of {n_rounds:,} rounds over {n_actions:,} ads (the largest {action!r} id plus one)",
-               f"renumber the ads densely 0 to A-1 (e.g. with pandas.factorize)")
+               "renumber the ads densely 0 to A-1 (e.g. with pandas.factorize)")
 
 
 def check_rewards(log: Log, policy: "Policy", name: str) -> None:
