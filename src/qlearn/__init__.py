@@ -50,6 +50,10 @@ def _compile_small_loops_natively() -> None:
 _use_every_cpu_core()
 _compile_small_loops_natively()
 
+from qlearn.cache import configure as _configure_compilation_cache  # noqa: E402  (imports no JAX)
+
+_configure_compilation_cache()  # before JAX starts: compiled programs persist across runs
+
 __version__ = "0.1.0"
 
 from qlearn.envs import make, to_gymnasium  # noqa: E402

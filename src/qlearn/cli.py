@@ -536,6 +536,10 @@ app.add_typer(bandit_app, name="bandit", help="Bandits for ad selection: simulat
 from qlearn.cli_tune import register as _register_tune  # noqa: E402
 _register_tune(app)
 
+from qlearn.cli_cache import cache_app  # noqa: E402  (imports no JAX)
+
+app.add_typer(cache_app, name="cache")
+
 
 def main() -> None:
     app()

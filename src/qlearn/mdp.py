@@ -18,13 +18,16 @@ Conventions shared by every function:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from qlearn.cache import values as cached_values
 from qlearn.envs.core import NO_TIME_LIMIT, TransitionTable
 from qlearn.errors import QlearnError
 
@@ -493,6 +496,23 @@ def solve(
     )
 
 
+def _check_exact_table(env) -> None:
+    """Raise unless `env` is a native tabular env whose transition table is exact."""
+    spec = getattr(env, "spec", None)
+    env_id = getattr(spec, "id", None)
+    has_table = callable(getattr(env, "transition_table", None))
+    if not (has_table and getattr(spec, "is_tabular", False)):
+        raise QlearnError(
+            f"{env_id or type(env).__name__!r} has no transition table; value iteration needs a "
+            "tabular native env such as Taxi, FrozenLake or CliffWalking made with qlearn.make."
+        )
+    if getattr(env, "table_is_exact", True) is False:
+        raise QlearnError(
+            f"{env_id!r} changes its dynamics in a way its transition table does not hold (Taxi's "
+            "fickle passenger), so its optimum would be wrong; make it without that option."
+        )
+
+
 def optimal(env_or_id, gamma: float = 0.99, **env_kwargs) -> Solution:
     """The `Solution` of a native tabular env, given as an env object or an id for `make`.
 
@@ -512,17 +532,51 @@ def optimal(env_or_id, gamma: float = 0.99, **env_kwargs) -> Solution:
         )
     else:
         env = env_or_id
-    spec = getattr(env, "spec", None)
-    env_id = getattr(spec, "id", None)
-    has_table = callable(getattr(env, "transition_table", None))
-    if not (has_table and getattr(spec, "is_tabular", False)):
-        raise QlearnError(
-            f"{env_id or type(env).__name__!r} has no transition table; value iteration needs a "
-            "tabular native env such as Taxi, FrozenLake or CliffWalking made with qlearn.make."
-        )
-    if getattr(env, "table_is_exact", True) is False:
-        raise QlearnError(
-            f"{env_id!r} changes its dynamics in a way its transition table does not hold (Taxi's "
-            "fickle passenger), so its optimum would be wrong; make it without that option."
-        )
-    return solve(env.transition_table(), spec.max_steps, gamma, env_id=env_id)
+    _check_exact_table(env)
+    spec = env.spec
+    env_id = spec.id
+    key = {**_env_key(env, with_table=not isinstance(env_or_id, str)), "gamma": gamma}
+    shapes = {"q": (spec.n_states, spec.n_actions), "v": (spec.n_states,), "policy": (spec.n_states,)}
+    solution = cached_values.load_record("optimum", key, Solution, shapes)
+    if solution is None:
+        solution = solve(env.transition_table(), spec.max_steps, gamma, env_id=env_id)
+        cached_values.save_record("optimum", key, solution)
+    return solution
+
+
+def random_policy_value(env) -> PolicyValue:
+    """The uniform random policy's exact `PolicyValue` on a native tabular env (cached on disk).
+
+    The same numbers as `evaluate_policy(env.transition_table(), np.full((S, A), 1 / A),
+    env.spec.max_steps)`, computed once per env and then read from the value cache.
+    """
+    _check_exact_table(env)
+    key = _env_key(env, with_table=True)
+    value = cached_values.load_record("random", key, PolicyValue)
+    if value is None:
+        table = env.transition_table()
+        uniform = np.full((table.n_states, table.n_actions), 1.0 / table.n_actions)
+        value = evaluate_policy(table, uniform, env.spec.max_steps)
+        cached_values.save_record("random", key, value)
+    return value
+
+
+# -- the value cache -------------------------------------------------------------------------
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """Digest of the code that decides an env's table and its values (this file, envs/): an edit
+    to it makes new keys, so a development checkout never reads what its old code computed."""
+    root = Path(__file__).parent
+    return cached_values.digest_files([root / "mdp.py", *sorted(root.glob("envs/*.py"))])
+
+
+def _env_key(env, with_table: bool) -> dict[str, Any]:
+    """What decides an env's values: its class, id, options and time limit, and the code.
+
+    An env made from an id by `make` is fixed by these alone. An env object may have been built
+    another way (its own map, changed parameters), so `with_table` adds a digest of its table.
+    """
+    spec = env.spec
+    return {"env": spec.id, "env_class": f"{type(env).__module__}.{type(env).__qualname__}",
+            "env_kwargs": spec.kwargs, "max_steps": spec.max_steps, "code": _code_digest(),
+            "table": cached_values.digest_arrays(env.transition_table()) if with_table else None}
