@@ -52,3 +52,22 @@ def test_dqn_cartpole_needs_sb3_or_skip(monkeypatch):
         sys.path.remove(str(BENCHMARKS))
     monkeypatch.setattr(dqn_cartpole, "sb3_available", lambda: False)
     assert dqn_cartpole.main([]) == 2
+
+
+def test_overhead_quick():
+    """The overhead benchmark runs a job cold then warm in fresh processes and reads their compiling."""
+    done = run_benchmark("overhead.py", "--jobs", "bandit", "--quick", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    r = json.loads(done.stdout)
+    assert r["quick"] is True and r["repeats"] == 1 and "help" not in r
+    cold, warm = r["jobs"]["bandit"]["cold"], r["jobs"]["bandit"]["warm"]
+    assert cold["cache_hits"] == 0 and cold["cache_misses"] > 0
+    assert warm["cache_hits"] == cold["cache_misses"] and warm["cache_misses"] == 0
+    assert 0 < warm["compile"] < cold["compile"] and r["jobs"]["bandit"]["warm_over_cold_compile"] < 1
+    for run in (cold, warm):
+        assert run["wall"] > run["train"] > 0 and 0 < run["overhead_share"] < 1
+
+
+def test_overhead_rejects_unknown_jobs():
+    done = run_benchmark("overhead.py", "--jobs", "bandit,nope")
+    assert done.returncode == 2 and "unknown jobs ['nope']" in done.stderr

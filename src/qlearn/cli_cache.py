@@ -9,7 +9,9 @@ import json
 
 import typer
 
-from qlearn.cache import folder
+from qlearn.cache.folder import JAX_DIR_VARIABLE, OFF_VARIABLE
+from qlearn.cache.folder import clear as clear_cache
+from qlearn.cache.folder import info as cache_info
 
 cache_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="The cache of compiled programs and per-env values: where it is, how big, clear it.")
@@ -27,8 +29,8 @@ def _size(n_bytes: int) -> str:
 
 
 def info_lines(data: dict) -> list[str]:
-    """`folder.info()` as the lines `qlearn cache info` prints."""
-    state = "on" if data["enabled"] else f"off ({folder.OFF_VARIABLE} is set)"
+    """`qlearn.cache.info()` as the lines `qlearn cache info` prints."""
+    state = "on" if data["enabled"] else f"off ({OFF_VARIABLE} is set)"
     lines = [f"Cache folder: {data['path']} ({state})",
              f"  compiled programs: {data['compiled']['entries']} in {_size(data['compiled']['bytes'])} "
              f"({data['compiled']['path']})",
@@ -36,20 +38,20 @@ def info_lines(data: dict) -> list[str]:
              f"({data['values']['path']})",
              f"  total:             {_size(data['bytes'])}"]
     if data["jax_cache_dir"]:
-        lines.append(f"JAX compiles into {data['jax_cache_dir']} instead ({folder.JAX_DIR_VARIABLE} is set).")
+        lines.append(f"JAX compiles into {data['jax_cache_dir']} instead ({JAX_DIR_VARIABLE} is set).")
     return lines
 
 
 @cache_app.command("info")
 def info_command(as_json: bool = typer.Option(False, "--json", help=_JSON_HELP)):
     """Where the cache is, whether it is on, and how big it is."""
-    data = folder.info()
+    data = cache_info()
     typer.echo(json.dumps(data, indent=2) if as_json else "\n".join(info_lines(data)))
 
 
 @cache_app.command("clear")
 def clear_command(as_json: bool = typer.Option(False, "--json", help=_JSON_HELP)):
     """Delete the cached compiled programs and per-env values (the next run computes them again)."""
-    data = folder.clear()
+    data = clear_cache()
     typer.echo(json.dumps(data, indent=2) if as_json else
                f"Removed {data['removed_entries']} cache entries ({_size(data['removed_bytes'])}) from {data['path']}.")

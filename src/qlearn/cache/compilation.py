@@ -4,7 +4,7 @@
 it waits for JAX's `jax._src.compilation_cache` module to load (an import hook), then, before
 anything is compiled,
 
-- points JAX's cache at `qlearn.cache.folder.compiled_dir()` (unless `QLEARN_NO_CACHE` is set or
+- points JAX's cache at `qlearn.cache.compiled_dir()` (unless `QLEARN_NO_CACHE` is set or
   the user chose a JAX cache folder: `JAX_COMPILATION_CACHE_DIR` or `jax.config`, which win),
   and caches every program, however quickly it compiled (JAX's default skips those under 1 s,
   which are most of qlearn's: evaluation, initialisation, table building);
@@ -23,8 +23,10 @@ checked; where one is missing (another JAX version) the cache is left to JAX's o
 
 from __future__ import annotations
 
+import atexit
 import importlib.abc
 import importlib.util
+import json
 import os
 import platform
 import sys
@@ -32,9 +34,10 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from qlearn.cache import folder
+from qlearn.cache.folder import compiled_dir, enabled, write_atomically
 
 JAX_CACHE_MODULE = "jax._src.compilation_cache"
+STATS_FILE_VARIABLE = "QLEARN_COMPILE_STATS_FILE"
 # Cache every compiled program: reading one back costs milliseconds, compiling even a small one
 # tens of them (JAX's default, 1 s, would leave most of qlearn's programs out).
 MIN_COMPILE_SECONDS = 0.0
@@ -86,6 +89,13 @@ def compile_stats() -> dict[str, Any]:
     }
 
 
+def _write_stats(path: str) -> None:
+    try:
+        Path(path).write_text(json.dumps(compile_stats()))
+    except OSError:  # a benchmark's problem, not the command's
+        pass
+
+
 def _jax_cache_dir() -> str | None:
     if "jax" not in sys.modules:
         return None
@@ -95,10 +105,17 @@ def _jax_cache_dir() -> str | None:
 
 
 def configure() -> None:
-    """Set the cache up before the first compile, without importing JAX (idempotent)."""
+    """Set the cache up before the first compile, without importing JAX (idempotent).
+
+    With `QLEARN_COMPILE_STATS_FILE=PATH` the process also writes `compile_stats()` as JSON to
+    PATH when it exits, so a benchmark can see the compiling of any command it runs.
+    """
     if _state["configured"]:
         return
     _state["configured"] = True
+    stats_file = os.environ.get(STATS_FILE_VARIABLE)
+    if stats_file:
+        atexit.register(_write_stats, stats_file)
     module = sys.modules.get(JAX_CACHE_MODULE)
     if module is not None:
         _install(module)
@@ -143,14 +160,14 @@ def _install(cache_module) -> None:
 
     monitoring.register_event_listener(_on_event)
     monitoring.register_event_duration_secs_listener(_on_duration)
-    if not folder.enabled() or config.compilation_cache_dir.value is not None:
+    if not enabled() or config.compilation_cache_dir.value is not None:
         return  # turned off, or the user's own JAX cache folder wins
     if not _make_safe(cache_module):
         return
     if (_MIN_COMPILE_VARIABLE not in os.environ
             and config.persistent_cache_min_compile_time_secs.value == _JAX_DEFAULT_MIN_COMPILE_SECONDS):
         config.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
-    config.config.update("jax_compilation_cache_dir", str(folder.compiled_dir()))
+    config.config.update("jax_compilation_cache_dir", str(compiled_dir()))
 
 
 def host_signature() -> str:
@@ -214,7 +231,7 @@ def _make_safe(cache_module) -> bool:
         def put(self, key: str, value: bytes) -> None:
             target = self._path / f"{key}{_ENTRY_SUFFIX}"
             if not target.exists():  # an entry already there is left alone, as JAX's cache does
-                folder.write_atomically(target, lambda out: out.write(value))
+                write_atomically(target, lambda out: out.write(value))
 
     def file_cache(path):
         # A size limit needs JAX's LRU bookkeeping and a verification run its wrapper: keep JAX's.

@@ -1,6 +1,6 @@
 """Values computed once per env and kept on disk: plain `.npz` files, never a pickle.
 
-An entry is one `.npz` in `qlearn.cache.folder.values_dir()` holding named arrays, the scalars
+An entry is one `.npz` in `qlearn.cache.values_dir()` holding named arrays, the scalars
 as a JSON string and the full key as a JSON string. Its file name is a digest of the key, so a
 different key (another env option, gamma, or a changed format) is another file; the stored key is
 compared on reading as well, so a digest collision cannot return the wrong values.
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from qlearn.cache import folder
+from qlearn.cache.folder import VALUES_SUFFIX, enabled, values_dir, write_atomically
 
 # Bump when the layout of an entry changes: every older entry then misses.
 FORMAT_VERSION = 1
@@ -43,12 +43,12 @@ def entry_path(kind: str, key: dict[str, Any]) -> Path:
     """The file an entry of `kind` under `key` lives in (readable prefix, then the key's digest)."""
     label = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{kind}-{key.get('env', '')}").strip("_")[:60]
     digest = hashlib.sha256(_key_text(kind, key).encode()).hexdigest()[:32]
-    return folder.values_dir() / f"{label}-{digest}{folder.VALUES_SUFFIX}"
+    return values_dir() / f"{label}-{digest}{VALUES_SUFFIX}"
 
 
 def load(kind: str, key: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """The `(arrays, scalars)` stored under `key`, or None (no entry, damaged, or cache off)."""
-    if not folder.enabled():
+    if not enabled():
         return None
     path = entry_path(kind, key)
     try:
@@ -69,14 +69,14 @@ def load(kind: str, key: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[st
 
 def save(kind: str, key: dict[str, Any], arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:
     """Store `arrays` and JSON-able `scalars` under `key`, atomically; a failure is only logged."""
-    if not folder.enabled():
+    if not enabled():
         return
     path = entry_path(kind, key)
     fields = {name: np.asarray(value) for name, value in arrays.items()}
     fields[_KEY_FIELD] = np.asarray(_key_text(kind, key))
     fields[_SCALARS_FIELD] = np.asarray(json.dumps(scalars))
     try:
-        folder.write_atomically(path, lambda out: np.savez(out, **fields))
+        write_atomically(path, lambda out: np.savez(out, **fields))
     except OSError as error:
         logger.debug("qlearn: could not write the value cache entry %s (%s)", path, error)
 

@@ -1,0 +1,210 @@
+"""Time to a result: where the wall clock of small `qlearn` jobs goes, cold and warm cache.
+
+Each job runs as a user runs it, `qlearn ... --json` in a fresh process, first with an empty cache
+folder (a new `QLEARN_CACHE_DIR`: cold), then again with the folder the first run filled (warm).
+For each run it prints
+
+- wall: the whole process, measured here (start-up and imports included);
+- compile: seconds in XLA's compile step over every program of the process, from the process's own
+  `qlearn.cache.compile_stats()` (written at exit through `QLEARN_COMPILE_STATS_FILE`), and the
+  cache hits; the command's own `timings.compile` (or `compile_seconds`) when it reports one;
+- train: the command's `timings.train` (or `train_seconds`; for `bandit simulate` the simulation);
+- overhead share: (wall - train) / wall.
+
+and the ratios the targets of issue 11 ask for: warm compile / cold compile per job (target at
+most 0.10), the overhead share cold and warm (targets 1/2 and 1/3 for quickstart and the DQN), and
+`qlearn --help` against `python -c "import jax"` (target at most 0.2).
+
+The command's `timings` (import, compile, train, evaluate, save, total, cache_warm) are preferred
+where present; commands that predate it give `compile_seconds` / `train_seconds` /
+`wall_seconds`, which are used instead.
+
+    python benchmarks/overhead.py [--jobs quickstart,dqn,bandit,tune] [--repeats 3] [--quick] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+QLEARN = [sys.executable, "-c", "from qlearn.cli import main; main()"]
+BANDIT_RATES = ",".join(f"{0.05 + 0.01 * i:.2f}" for i in range(10))  # 10 arms, 0.05 .. 0.14
+
+
+def jobs(quick: bool) -> dict[str, list[str]]:
+    """The issue's jobs as `qlearn` arguments; `quick` shrinks what can be shrunk (smoke test)."""
+    horizon, runs = (200, 20) if quick else (10_000, 1_000)
+    tune_episodes = 200 if quick else 3000
+    dqn_steps = ["--steps", "2000"] if quick else []
+    return {
+        "quickstart": ["quickstart", "--json", "--out", "{out}"],
+        "dqn": ["train", "CartPole-v1", "--algo", "dqn", "--seeds", "1", *dqn_steps, "--json", "--out", "{out}"],
+        "bandit": ["bandit", "simulate", "--arms", BANDIT_RATES, "--strategies", "thompson",
+                   "--horizon", str(horizon), "--runs", str(runs), "--json"],
+        "tune": ["tune", "Taxi-v4", "--grid", "alpha=0.1,0.5,0.9", "gamma=0.6,0.9,0.99", "--seeds", "2",
+                 "--episodes", str(tune_episodes), "--json", "--out", "{out}"],
+    }
+
+
+def process_env(cache_dir: Path, stats_file: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
+    env.pop("XLA_FLAGS", None)  # qlearn picks its own, as in a user's shell
+    env.pop("QLEARN_NO_CACHE", None)
+    env["QLEARN_CACHE_DIR"] = str(cache_dir)
+    env["QLEARN_COMPILE_STATS_FILE"] = str(stats_file)
+    return env
+
+
+def last_json(stdout: str):
+    """The JSON document a `--json` command printed (the last one, should anything precede it)."""
+    start = stdout.find("{")
+    return json.loads(stdout[start:]) if start >= 0 else None
+
+
+def reported(data, name: str) -> float | None:
+    """`timings[name]` when the command reports timings, else the older `<name>_seconds` field."""
+    if not isinstance(data, dict):
+        return None
+    timings = data.get("timings")
+    if isinstance(timings, dict) and timings.get(name) is not None:
+        return float(timings[name])
+    legacy = data.get(f"{name}_seconds")
+    return None if legacy is None else float(legacy)
+
+
+def train_seconds(job: str, data) -> float | None:
+    """The job's own work: training, or for `bandit simulate` (no `train`) the simulation."""
+    seconds = reported(data, "train")
+    if seconds is None and job == "bandit" and isinstance(data, dict):
+        # Each strategy's decisions/s is runs * horizon over its simulating seconds (compile apart).
+        decisions = data["runs"] * data["horizon"]
+        seconds = sum(decisions / s["decisions_per_second"] for s in data["strategies"].values())
+    return seconds
+
+
+def run_job(job: str, args: list[str], cache_dir: Path, work: Path, label: str) -> dict:
+    """One fresh `qlearn` process: wall, the command's timings and the process's compile stats."""
+    stats_file = work / f"{job}-{label}-stats.json"
+    out = work / f"{job}-{label}-run"
+    command = [*QLEARN, *(a.replace("{out}", str(out)) for a in args)]
+    started = time.perf_counter()
+    done = subprocess.run(command, cwd=work, env=process_env(cache_dir, stats_file), capture_output=True,
+                          text=True, timeout=1800)
+    wall = time.perf_counter() - started
+    if done.returncode != 0:
+        raise SystemExit(f"{job} ({label}) failed with status {done.returncode}:\n{done.stderr[-3000:]}")
+    data = last_json(done.stdout)
+    stats = json.loads(stats_file.read_text()) if stats_file.exists() else {}
+    train = train_seconds(job, data)
+    return {
+        "wall": wall,
+        "command_total": reported(data, "total") or reported(data, "wall"),
+        "command_compile": reported(data, "compile"),
+        "compile": stats.get("compile_seconds"),
+        "trace_and_lower": (stats["trace_seconds"] + stats["lower_seconds"]) if stats else None,
+        "cache_hits": stats.get("cache_hits"),
+        "cache_misses": stats.get("cache_misses"),
+        "train": train,
+        "overhead_share": None if train is None else (wall - train) / wall,
+    }
+
+
+def median_of(runs: list[dict]) -> dict:
+    """Per field, the median over repeats (None where any repeat lacks it)."""
+    return {key: (None if any(r[key] is None for r in runs) else statistics.median(r[key] for r in runs))
+            for key in runs[0]}
+
+
+def ratio(a, b):
+    return None if a is None or not b else a / b
+
+
+def measure_jobs(names: list[str], repeats: int, quick: bool, work: Path) -> dict:
+    table = jobs(quick)
+    results = {}
+    for name in names:
+        cold, warm = [], []
+        for repeat in range(repeats):
+            cache_dir = work / f"cache-{name}-{repeat}"  # empty: a cold cache
+            cold.append(run_job(name, table[name], cache_dir, work, f"cold{repeat}"))
+            warm.append(run_job(name, table[name], cache_dir, work, f"warm{repeat}"))
+        cold_m, warm_m = median_of(cold), median_of(warm)
+        results[name] = {"cold": cold_m, "warm": warm_m,
+                         "warm_over_cold_compile": ratio(warm_m["compile"], cold_m["compile"])}
+    return results
+
+
+def wall_of(command: list[str], env: dict[str, str], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        subprocess.run(command, env=env, capture_output=True, check=True, timeout=300)
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def measure_help(repeats: int, work: Path) -> dict:
+    env = process_env(work / "cache-help", work / "help-stats.json")
+    help_seconds = wall_of([*QLEARN, "--help"], env, repeats)
+    jax_seconds = wall_of([sys.executable, "-c", "import jax"], env, repeats)
+    return {"help_seconds": help_seconds, "import_jax_seconds": jax_seconds,
+            "help_over_import_jax": help_seconds / jax_seconds, "target": 0.2}
+
+
+def fmt(value, digits: int = 2) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def report(results: dict) -> None:
+    if "help" in results:
+        h = results["help"]
+        print(f"qlearn --help {h['help_seconds']:.2f} s, import jax {h['import_jax_seconds']:.2f} s: "
+              f"ratio {h['help_over_import_jax']:.2f} (target <= {h['target']})")
+    print(f"{'job':<11}{'cache':<6}{'wall s':>8}{'compile s':>11}{'hits/miss':>11}{'trace+lower':>12}"
+          f"{'train s':>9}{'overhead':>10}")
+    for name, job in results["jobs"].items():
+        for state in ("cold", "warm"):
+            r = job[state]
+            hits = "-" if r["cache_hits"] is None else f"{r['cache_hits']:.0f}/{r['cache_misses']:.0f}"
+            print(f"{name:<11}{state:<6}{fmt(r['wall']):>8}{fmt(r['compile']):>11}{hits:>11}"
+                  f"{fmt(r['trace_and_lower']):>12}{fmt(r['train']):>9}{fmt(r['overhead_share']):>10}")
+        print(f"{'':<11}warm compile / cold compile: {fmt(job['warm_over_cold_compile'])} (target <= 0.10)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", default="help,quickstart,dqn,bandit,tune",
+                        help="comma-separated: help, quickstart, dqn, bandit, tune")
+    parser.add_argument("--repeats", type=int, default=1, help="runs of each (cold, warm) pair; medians")
+    parser.add_argument("--quick", action="store_true", help="the smallest sizes (a smoke test)")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    args = parser.parse_args(argv)
+    names = [n.strip() for n in args.jobs.split(",") if n.strip()]
+    unknown = sorted(set(names) - {"help", *jobs(args.quick)})
+    if unknown or args.repeats < 1:
+        print(f"unknown jobs {unknown} or --repeats {args.repeats} < 1; jobs are help, quickstart, dqn, bandit, "
+              "tune.", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="qlearn-overhead-") as work:
+        results = {"quick": args.quick, "repeats": args.repeats,
+                   "jobs": measure_jobs([n for n in names if n != "help"], args.repeats, args.quick, Path(work))}
+        if "help" in names:
+            results["help"] = measure_help(max(args.repeats, 3), Path(work))
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        report(results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
