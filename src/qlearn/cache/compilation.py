@@ -4,7 +4,7 @@
 it waits for JAX's `jax._src.compilation_cache` module to load (an import hook), then, before
 anything is compiled,
 
-- points JAX's cache at `qlearn.cache.compiled_dir()` (unless `QLEARN_NO_CACHE` is set or
+- points JAX's cache at `qlearn.cache.folder.compiled_dir()` (unless `QLEARN_NO_CACHE` is set or
   the user chose a JAX cache folder: `JAX_COMPILATION_CACHE_DIR` or `jax.config`, which win),
   and caches every program, however quickly it compiled (JAX's default skips those under 1 s,
   which are most of qlearn's: evaluation, initialisation, table building);
@@ -162,8 +162,8 @@ def _install(cache_module) -> None:
     monitoring.register_event_duration_secs_listener(_on_duration)
     if not enabled() or config.compilation_cache_dir.value is not None:
         return  # turned off, or the user's own JAX cache folder wins
-    if not _make_safe(cache_module):
-        return
+    if not _writable(compiled_dir()) or not _make_safe(cache_module):
+        return  # a read-only home: compile as without a cache, rather than warn at every compile
     if (_MIN_COMPILE_VARIABLE not in os.environ
             and config.persistent_cache_min_compile_time_secs.value == _JAX_DEFAULT_MIN_COMPILE_SECONDS):
         config.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
@@ -258,4 +258,16 @@ def _make_safe(cache_module) -> bool:
 
 def _forget(cache_dir: str | None, key: str) -> None:
     if cache_dir:
-        Path(cache_dir, f"{key}{_ENTRY_SUFFIX}").unlink(missing_ok=True)
+        try:
+            Path(cache_dir, f"{key}{_ENTRY_SUFFIX}").unlink(missing_ok=True)
+        except OSError:  # not ours to delete (permissions): it stays a miss
+            pass
+
+
+def _writable(path: Path) -> bool:
+    """Whether the folder exists or can be made, and files can be written in it."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)

@@ -1,6 +1,6 @@
 """Values computed once per env and kept on disk: plain `.npz` files, never a pickle.
 
-An entry is one `.npz` in `qlearn.cache.values_dir()` holding named arrays, the scalars
+An entry is one `.npz` in `qlearn.cache.folder.values_dir()` holding named arrays, the scalars
 as a JSON string and the full key as a JSON string. Its file name is a digest of the key, so a
 different key (another env option, gamma, or a changed format) is another file; the stored key is
 compared on reading as well, so a digest collision cannot return the wrong values.
@@ -36,7 +36,12 @@ logger = logging.getLogger("qlearn")
 
 def _key_text(kind: str, key: dict[str, Any]) -> str:
     """The canonical JSON of a key (sorted, with the kind and the format version)."""
-    return json.dumps({"kind": kind, "format": FORMAT_VERSION, **key}, sort_keys=True, default=repr)
+    return json.dumps({"kind": kind, "format": FORMAT_VERSION, **key}, sort_keys=True, default=_plain)
+
+
+def _plain(value):
+    """JSON for what json cannot write: arrays in full (their repr elides), else the repr."""
+    return value.tolist() if hasattr(value, "tolist") else repr(value)
 
 
 def entry_path(kind: str, key: dict[str, Any]) -> Path:
