@@ -84,11 +84,19 @@ def reported(data, name: str) -> float | None:
 def train_seconds(job: str, data) -> float | None:
     """The job's own work: training, or for `bandit simulate` (no `train`) the simulation."""
     seconds = reported(data, "train")
-    if seconds is None and job == "bandit" and isinstance(data, dict):
+    if seconds is not None or not isinstance(data, dict):
+        return seconds
+    if job == "bandit":
         # Each strategy's decisions/s is runs * horizon over its simulating seconds (compile apart).
         decisions = data["runs"] * data["horizon"]
-        seconds = sum(decisions / s["decisions_per_second"] for s in data["strategies"].values())
-    return seconds
+        return sum(decisions / s["decisions_per_second"] for s in data["strategies"].values())
+    if job == "tune":
+        # Without `timings`, each trial's run folder has its program's train_seconds (a vmapped grid
+        # is one program, so its trials share one value).
+        summaries = [Path(t["run_dir"], "summary.json") for t in data.get("trials", []) if t.get("run_dir")]
+        found = [json.loads(p.read_text())["train_seconds"] for p in summaries if p.exists()]
+        return max(found) if found else None
+    return None
 
 
 def run_job(job: str, args: list[str], cache_dir: Path, work: Path, label: str) -> dict:
