@@ -1,4 +1,4 @@
-"""Deep agents on host Gymnasium envs (`qlearn.host_deep`): learning, transitions, budgets, evaluation."""
+"""Deep agents on host Gymnasium envs (`qlearn.training.host_deep_loop`): learning, transitions, budgets, evaluation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from gymnasium import spaces
 
 import qlearn
 from qlearn.agents.dqn import DQNConfig
-from qlearn.host import host_rollouts
+from qlearn.training.host_envs import host_rollouts
 
 SHORT, LIMIT = 3, 4  # a short episode terminates after 3 steps; a long one is truncated at 4
 

@@ -56,7 +56,7 @@ from qlearn.envs import make, to_gymnasium  # noqa: E402
 from qlearn.errors import QlearnError  # noqa: E402
 from qlearn.mdp import optimal  # noqa: E402
 from qlearn.runs import load  # noqa: E402
-from qlearn.training import TrainConfig, TrainResult, train  # noqa: E402
+from qlearn.training import Run, TrainConfig, TrainResult, run, train  # noqa: E402
 
 
 def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
@@ -68,5 +68,5 @@ def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     return evaluate_run(run, episodes=episodes, seed=seed)
 
 
-__all__ = ["QlearnError", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "to_gymnasium",
-           "train"]
+__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",
+           "to_gymnasium", "train"]

@@ -8,14 +8,16 @@ return any policy can reach within the time limit, and the random policy's exact
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn import mdp
-from qlearn.agents import RandomAgent
+import qlearn.mdp as mdp
+from qlearn.agents.random_agent import RandomAgent
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
 # greedy policy that walks in circles cannot hang the evaluation.
@@ -114,7 +116,7 @@ def random_baseline(env, params, key: jax.Array, episodes: int) -> dict[str, Any
     agent = RandomAgent()
     state = agent.init(key, env.spec)
     if getattr(env, "is_host", False):
-        from qlearn.host import host_rollouts
+        from qlearn.training.host_envs import host_rollouts
 
         batched = jax.tree.map(lambda x: x[None], state)
         runs = {k: v[0] for k, v in host_rollouts(env, agent, batched, episodes, seed=int(jax.random.randint(key, (), 0, 2**30))).items()}
@@ -139,7 +141,7 @@ def summarize(runs: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int = 0,
-                    max_abs_dq: list[float] | None = None, gamma: float = 0.99) -> dict[str, Any]:
+                    max_abs_dq: list[float] | None = None, gamma: float = 0.99) -> "EvaluationReport":
     """The evaluation report of batched agent states [L] (see `evaluate`)."""
     host = getattr(env, "is_host", False)
     params = None if host else env.default_params
@@ -147,7 +149,7 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
     eval_key, random_key = jax.random.split(key)
     report: dict[str, Any] = {"episodes": episodes}
     if episodes > 0 and host:
-        from qlearn.host import host_rollouts
+        from qlearn.training.host_envs import host_rollouts
 
         report.update(summarize(host_rollouts(env, agent, agent_states, episodes, seed, max_steps=UNLIMITED_EVAL_STEPS)))
     elif episodes > 0:
@@ -171,13 +173,13 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
     if max_abs_dq is not None:
         report["max_abs_dq"] = float(np.max(max_abs_dq))
         report["per_seed_max_abs_dq"] = [float(x) for x in max_abs_dq]
-    return report
+    return EvaluationReport(**report)
 
 
-def evaluate(result, episodes: int = 1000, seed: int = 0) -> dict[str, Any]:
+def evaluate(result, episodes: int = 1000, seed: int = 0) -> "EvaluationReport":
     """Evaluate a `TrainResult` (or a loaded run): greedy play per seed and overall.
 
-    Returns a dict: `mean_return`, `success_rate`, `mean_length` (and `per_seed_*` lists, one
+    Returns an `EvaluationReport` (a read-only mapping; `to_dict()` for JSON): `mean_return`, `success_rate`, `mean_length` (and `per_seed_*` lists, one
     entry per lane); for exact tabular envs `exact_mean_return`, `per_seed_exact_mean_return`,
     `optimal` (value iteration's numbers) and `gap_to_optimum` (horizon optimum minus the exact
     mean); `random` (the random policy's return, exact where possible); `reward_threshold` and
@@ -186,11 +188,77 @@ def evaluate(result, episodes: int = 1000, seed: int = 0) -> dict[str, Any]:
     last training chunk, a convergence measure).
 
     A deep agent is evaluated with each lane's best parameters of the evaluations during training
-    (`TrainResult.best_params`), on fresh episodes, so the choice of the best does not flatter it.
+    (`TrainResult.evaluation_states`), on fresh episodes, so the choice of the best does not
+    flatter it.
     """
     last = result.chunk_log[-1] if result.chunk_log else {}
-    states = result.agent_states
-    if getattr(result, "best_params", None) is not None:
-        states = states.replace(params=result.best_params)
-    return evaluate_states(result.env, result.agent, states, episodes=episodes, seed=seed,
+    return evaluate_states(result.env, result.agent, result.evaluation_states, episodes=episodes, seed=seed,
                            max_abs_dq=last.get("max_abs_dq_per_lane"))
+
+
+# Keys of the report, in the order summary.json has always listed them.
+GREEDY_KEYS = ("mean_return", "success_rate", "mean_length", "mean_penalties", "per_seed_mean_return",
+               "per_seed_success_rate", "per_seed_mean_length")
+EXACT_KEYS = ("exact_mean_return", "per_seed_exact_mean_return", "optimal", "gap_to_optimum", "random",
+              "reward_threshold", "threshold_met", "per_seed_solved")
+CONVERGENCE_KEYS = ("max_abs_dq", "per_seed_max_abs_dq")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EvaluationReport(Mapping):
+    """The evaluation of a run's greedy policy (see `evaluate`); also a read-only mapping of its
+    `to_dict()`, so `report["mean_return"]` reads as it always has.
+
+    Attributes:
+        episodes: greedy evaluation episodes per lane (0: none played).
+        mean_return, success_rate, mean_length, mean_penalties: means over lanes of each lane's
+            mean over its episodes (None when no episode was played).
+        per_seed_mean_return, per_seed_success_rate, per_seed_mean_length: [L] per-lane means.
+        exact_mean_return: the greedy policies' exact expected return (mean over lanes), None
+            without an exact table; per_seed_exact_mean_return: [L] of them.
+        optimal: value iteration's numbers for an exact tabular env, else None.
+        gap_to_optimum: the horizon optimum minus the exact mean return.
+        random: the random policy's mean return, length and success rate (exact where possible).
+        reward_threshold: Gymnasium's threshold of the env; threshold_met: whether the (exact,
+            where there is one) mean return reaches it; per_seed_solved: [L] the same per lane.
+        max_abs_dq: the largest Q-value change of the last training chunk; per_seed_max_abs_dq:
+            [L] per lane (None when the run logged none).
+    """
+
+    episodes: int
+    exact_mean_return: float | None = None
+    per_seed_exact_mean_return: list[float] | None = None
+    optimal: dict[str, Any] | None = None
+    gap_to_optimum: float | None = None
+    random: dict[str, Any] | None = None
+    reward_threshold: float | None = None
+    threshold_met: bool | None = None
+    per_seed_solved: list[bool] | None = None
+    mean_return: float | None = None
+    success_rate: float | None = None
+    mean_length: float | None = None
+    mean_penalties: float | None = None
+    per_seed_mean_return: list[float] | None = None
+    per_seed_success_rate: list[float] | None = None
+    per_seed_mean_length: list[float] | None = None
+    max_abs_dq: float | None = None
+    per_seed_max_abs_dq: list[float] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form: the greedy keys only when episodes were played, max |dQ| only when logged."""
+        out: dict[str, Any] = {"episodes": self.episodes}
+        if self.mean_return is not None:
+            out.update({name: getattr(self, name) for name in GREEDY_KEYS})
+        out.update({name: getattr(self, name) for name in EXACT_KEYS})
+        if self.max_abs_dq is not None:
+            out.update({name: getattr(self, name) for name in CONVERGENCE_KEYS})
+        return out
+
+    def __getitem__(self, key: str):
+        return self.to_dict()[key]
+
+    def __iter__(self):
+        return iter(self.to_dict())
+
+    def __len__(self) -> int:
+        return len(self.to_dict())

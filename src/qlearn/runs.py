@@ -23,64 +23,23 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import json
-import os
 import platform
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from qlearn.errors import QlearnError
-# A TrainResult and a LoadedRun evaluate alike: both have env, agent, agent_states, chunk_log.
-from qlearn.evaluation import evaluate as evaluate_run  # noqa: F401
-from qlearn.training import TrainConfig, TrainResult, initial_agent_states, initial_lanes, prepare
+# The atomic writers' old home was this module; they live in qlearn.files now.
+from qlearn.files import atomic_write as _atomic_write  # noqa: F401
+from qlearn.files import json_default as _json_default  # noqa: F401
+from qlearn.files import write_json, write_npy, write_npz  # noqa: F401
+from qlearn.training.config import TrainConfig, points_to_json
 
 RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
 DEEP_FILES = ("params_best.msgpack", "params_final.msgpack", "network.json")
-
-
-# -- atomic files --------------------------------------------------------------------------------
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
-    """Write `path` via a temporary file in the same folder and a rename."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, mode) as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-def write_json(path: Path, data: Any) -> None:
-    _atomic_write(path, lambda f: json.dump(data, f, indent=2, default=_json_default))
-
-
-def _json_default(value):
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating,)):
-        return float(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple):
-        return list(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
-
-
-def write_npy(path: Path, array: np.ndarray) -> None:
-    _atomic_write(path, lambda f: np.save(f, array), mode="wb")
-
-
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    _atomic_write(path, lambda f: np.savez(f, **arrays), mode="wb")
 
 
 # -- the folder ------------------------------------------------------------------------------------
@@ -115,16 +74,17 @@ def versions() -> dict[str, str]:
     """Versions of the libraries that decide a run's numbers."""
     import flax
     import gymnasium
+    import jax
     import optax
 
-    import qlearn
+    from qlearn.version import __version__
 
-    return {"qlearn": qlearn.__version__, "jax": jax.__version__, "flax": flax.__version__,
+    return {"qlearn": __version__, "jax": jax.__version__, "flax": flax.__version__,
             "optax": optax.__version__, "gymnasium": gymnasium.__version__, "numpy": np.__version__,
             "python": platform.python_version(), "platform": platform.platform()}
 
 
-def run_record(result: TrainResult, status: str) -> dict[str, Any]:
+def run_record(result, status: str) -> dict[str, Any]:
     """The contents of run.json."""
     config = result.config
     spec = result.env.spec
@@ -134,7 +94,7 @@ def run_record(result: TrainResult, status: str) -> dict[str, Any]:
         "status": status,
         "created": getattr(result, "created", None) or _dt.datetime.now().isoformat(timespec="seconds"),
         "config": config.to_dict(),
-        "points": _points_json(result.points),
+        "points": points_to_json(result.points),
         "seeds": list(range(config.seeds)),
         "n_lanes": result.n_lanes,
         "env_spec": {"id": spec.id, "n_states": spec.n_states, "n_actions": spec.n_actions,
@@ -149,62 +109,32 @@ def run_record(result: TrainResult, status: str) -> dict[str, Any]:
     }
 
 
-def _points_json(points):
-    from qlearn.schedules import Schedule
-    from qlearn.training import schedule_to_dict
-
-    return [{k: (schedule_to_dict(v) if isinstance(v, Schedule) else v) for k, v in p.items()} for p in points]
-
-
-def save_checkpoint(result: TrainResult, path: Path) -> None:
+def save_checkpoint(result, path: Path) -> None:
     """Write checkpoint.npz (every leaf of the lanes) and run.json with status "running"."""
+    import jax
+
     leaves = jax.tree.leaves(result.lanes)
     write_npz(path / "checkpoint.npz", {f"leaf_{i:03d}": np.asarray(leaf) for i, leaf in enumerate(leaves)})
     write_json(path / "run.json", run_record(result, "running"))
 
 
-def save_result(result: TrainResult, path: Path, summary: dict[str, Any] | None, status: str = "finished") -> None:
-    """Write the finished run: metrics.csv, qtable.npy, summary.json, then run.json last."""
+def save_result(result, path: Path, summary: dict[str, Any] | None, status: str = "finished") -> None:
+    """Write the finished run: metrics.csv, the agent's state (its kind's files), summary.json, then
+    run.json last."""
+    from qlearn.training.kinds import kind_of
+
     frame = result.metrics_frame()
     for name, value in _lane_hyper_columns(result).items():
         frame.insert(2, name, np.asarray(value)[frame["point"] * result.config.seeds + frame["seed"]])
     _atomic_write(path / "metrics.csv", lambda f: frame.to_csv(f, index=False))
-    states = result.agent_states
-    if hasattr(states, "q"):
-        write_npy(path / "qtable.npy", np.asarray(states.values()))
-        if states.q2 is not None:
-            write_npy(path / "qtable_a.npy", np.asarray(states.q))
-            write_npy(path / "qtable_b.npy", np.asarray(states.q2))
-    if hasattr(states, "params"):
-        save_network(result, path)
+    kind_of(result.config).save_state(result, path)
     if summary is not None:
         write_json(path / "summary.json", summary)
     save_checkpoint(result, path)
     write_json(path / "run.json", run_record(result, status))
 
 
-def save_network(result: TrainResult, path: Path) -> None:
-    """params_final/params_best.msgpack (Flax serialization, lanes stacked) and network.json."""
-    from flax import serialization
-
-    from qlearn.agents.networks import network_config
-
-    final = jax.tree.map(np.asarray, result.agent_states.params)
-    _atomic_write(path / "params_final.msgpack", lambda f: f.write(serialization.to_bytes(final)), mode="wb")
-    best = final if result.best_params is None else jax.tree.map(np.asarray, result.best_params)
-    _atomic_write(path / "params_best.msgpack", lambda f: f.write(serialization.to_bytes(best)), mode="wb")
-    agent = result.agent
-    write_json(path / "network.json", {
-        "network": network_config(agent.network), "n_lanes": result.n_lanes,
-        "obs_shape": list(agent.spec.obs_shape),
-        "encoding": "one-hot" if agent.spec.n_states is not None else "float32",
-        "n_states": agent.spec.n_states, "n_actions": agent.spec.n_actions,
-        "params_best_return": None if result.best_return is None else result.best_return.astype(float).tolist(),
-        "format": "flax.serialization.to_bytes of the parameter pytree, every leaf with a leading lane axis",
-    })
-
-
-def _lane_hyper_columns(result: TrainResult) -> dict[str, list]:
+def _lane_hyper_columns(result) -> dict[str, list]:
     """Grid hyperparameters that vary between points, one value per lane (for metrics.csv)."""
     varying = [name for name in result.points[0]
                if len({json.dumps(p[name], default=str) for p in result.points}) > 1]
@@ -264,6 +194,11 @@ class LoadedRun:
     def chunk_log(self) -> list[dict[str, Any]]:
         return self.record.get("chunks", [])
 
+    @property
+    def evaluation_states(self):
+        """Batched agent state [L] to evaluate: the saved states (a deep run's `params` choice)."""
+        return self.agent_states
+
     def act(self, obs, lane: int = 0, seed: int | None = None):
         """The greedy action of lane `lane` for a plain Gymnasium observation (ties at random),
         as `gymnasium.make(env id)` takes it: through the run's wrappers both ways (a discretized
@@ -284,6 +219,8 @@ class LoadedRun:
 
     def _network_action(self, obs, lane: int, seed: int | None) -> int:
         """The deep agent's greedy action, by its network (compiled once per loaded run)."""
+        import jax
+
         if not hasattr(self, "_greedy"):
             agent = self.agent
             self._greedy = jax.jit(lambda states, lane, obs, u: agent.act(
@@ -311,74 +248,34 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
     record = read_record(path)
     if params not in ("best", "final"):
         raise QlearnError(f"params must be 'best' or 'final', got {params!r}.")
+    from qlearn.training.build import prepare
+    from qlearn.training.kinds import kind_of
+    from qlearn.training.lanes import initial_agent_states
+
     try:
         config = TrainConfig.from_dict(record["config"])
-        if config.is_deep and network is None:
-            network = _saved_network(path)
+        kind = kind_of(config)
+        network = kind.saved_network(path) if network is None else network
         env, points, agents = prepare(config, network=network)
     except (TypeError, KeyError) as error:
         raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({error}).") from None
     summary_path = path / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    template = initial_agent_states(config, env, agents)
-    qtable, states = None, template
-    if hasattr(template, "params"):
-        states = template.replace(params=_read_params(path / f"params_{params}.msgpack", template.params))
-        table = None
-        if env.spec.n_states is not None:
-            table = np.asarray(jax.vmap(agents[0].q_table)(states))
-        return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
-                         agents=agents, agent_states=states, qtable=table, params_file=f"params_{params}.msgpack")
-    if hasattr(template, "q"):
-        if not (path / "qtable.npy").is_file():
-            raise QlearnError(f"{path} has no qtable.npy; the run did not finish (resume it with --resume).")
-        try:
-            qtable = np.load(path / "qtable.npy", allow_pickle=False)
-            q = np.load(path / "qtable_a.npy") if template.q2 is not None else qtable
-            q2 = np.load(path / "qtable_b.npy") if template.q2 is not None else None
-        except (OSError, ValueError) as error:
-            raise QlearnError(f"The Q-table in {path} is unreadable ({error}).") from None
-        if q.shape != template.q.shape:
-            raise QlearnError(f"qtable.npy in {path} has shape {q.shape}, the config needs {template.q.shape}.")
-        states = template.replace(q=jnp.asarray(q), q2=None if q2 is None else jnp.asarray(q2))
+    template = initial_agent_states(config, env, agents, kind.compile_init)
+    states, qtable, params_file = kind.load_state(path, template, agents, env, params)
     return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
-                     agents=agents, agent_states=states, qtable=qtable)
-
-
-def _saved_network(path: Path):
-    """The built-in network network.json describes (None when the run has no network.json)."""
-    from qlearn.agents.networks import build_network
-
-    info_path = path / "network.json"
-    if not info_path.is_file():
-        raise QlearnError(f"{path} has no network.json; the run did not finish (resume it with --resume).")
-    info = json.loads(info_path.read_text())
-    described = info.get("network")
-    if described is None:
-        raise QlearnError(f"{path} trained a network of the user's own; pass it again: qlearn.load(path, network=...).")
-    return build_network(described["n_actions"], described.get("hidden", ()), described.get("dueling", False),
-                         linear=described["kind"] == "linear")
-
-
-def _read_params(path: Path, template):
-    """Parameters from a Flax-serialized file, in the structure (and shapes) of `template`."""
-    from flax import serialization
-
-    if not path.is_file():
-        raise QlearnError(f"{path.parent} has no {path.name}; the run did not finish (resume it with --resume).")
-    try:
-        restored = serialization.from_bytes(jax.tree.map(np.asarray, template), path.read_bytes())
-    except (ValueError, KeyError, TypeError) as error:
-        raise QlearnError(f"{path} is unreadable or does not match the run's network ({error}).") from None
-    mismatched = [a.shape != b.shape for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(template))]
-    if any(mismatched):
-        raise QlearnError(f"{path} holds parameters of other shapes than the run's network; was it copied from another run?")
-    return jax.tree.map(jnp.asarray, restored)
+                     agents=agents, agent_states=states, qtable=qtable, params_file=params_file)
 
 
 def load_checkpoint(path: Path, config: TrainConfig, env, agents):
     """The lanes saved in checkpoint.npz, in the structure of a fresh run of `config`."""
-    template = initial_lanes(config, env, agents)
+    import jax
+    import jax.numpy as jnp
+
+    from qlearn.training.kinds import kind_of
+    from qlearn.training.lanes import initial_lanes
+
+    template = initial_lanes(config, env, agents, kind_of(config))
     treedef = jax.tree.structure(template)
     try:
         with np.load(Path(path) / "checkpoint.npz", allow_pickle=False) as data:
@@ -389,6 +286,14 @@ def load_checkpoint(path: Path, config: TrainConfig, env, agents):
     if len(leaves) != len(expected) or any(a.shape != b.shape for a, b in zip(leaves, expected)):
         raise QlearnError(f"{path}/checkpoint.npz does not match the run's config; it cannot be resumed.")
     return jax.tree.unflatten(treedef, [jnp.asarray(leaf) for leaf in leaves])
+
+
+def evaluate_run(run, episodes: int = 1000, seed: int = 0):
+    """`qlearn.evaluation.evaluate` of a TrainResult or a LoadedRun (both have env, agent,
+    evaluation_states and chunk_log)."""
+    from qlearn.evaluation import evaluate
+
+    return evaluate(run, episodes=episodes, seed=seed)
 
 
 def list_runs(root=DEFAULT_ROOT) -> list[dict[str, Any]]:
@@ -424,7 +329,7 @@ class Checkpointer:
         self.path, self.every_seconds, self.progress = Path(path), every_seconds, progress
         self.last = -float("inf")  # the first chunk is always saved
 
-    def __call__(self, result: TrainResult) -> bool:
+    def __call__(self, result) -> bool:
         if self.progress is not None:
             self.progress(result)
         if time.monotonic() - self.last >= self.every_seconds:

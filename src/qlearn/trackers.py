@@ -30,7 +30,7 @@ TRACKERS = ("tensorboard", "mlflow")
 
 def chunk_metrics(result) -> dict[str, float]:
     """The per-chunk numbers of a TrainResult so far (see the module docstring)."""
-    from qlearn.training import recent_mean_return
+    from qlearn.training.lanes import recent_mean_return
 
     last = result.chunk_log[-1] if result.chunk_log else {}
     recent = np.asarray(recent_mean_return(result.lanes))

@@ -79,7 +79,7 @@ def play(run, episodes: int = 1, lane: int = 0, seed: int = 0, delay: float = 0.
 def _text_mode(loaded) -> str | None:
     """"ansi" for the toy-text envs that draw themselves as text; classic control only renders
     pictures, so the terminal shows the observation per step instead (None: no rendering)."""
-    from qlearn.training import unwrap
+    from qlearn.training.build import unwrap
 
     return "ansi" if unwrap(loaded.env)[0].spec.is_tabular else None
 

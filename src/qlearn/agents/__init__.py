@@ -1,49 +1,80 @@
-"""Agents as pure functions: `init`, `act`, `learn` (see `qlearn.agents.base`)."""
+"""Agents as pure functions: `init`, `act`, `learn` (see `qlearn.agents.base`).
+
+The agent classes load on first use (PEP 562), so `qlearn.agents.algos` and
+`qlearn.agents.dqn_config` import without JAX.
+"""
 
 from __future__ import annotations
 
-from qlearn.agents.base import Transition
-from qlearn.agents.random import RandomAgent
-from qlearn.agents.tabular import RULES, TabularAgent
+import importlib
+
+from qlearn.agents.algos import ALGOS, DEEP_ALGOS, TABULAR_RULES
 from qlearn.errors import QlearnError
 
-DEEP_ALGOS = ("q-network", "dqn")
-ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random", *DEEP_ALGOS)
+# name -> the module that defines it, imported when the name is first read.
+_LAZY = {"Transition": "qlearn.agents.base", "RandomAgent": "qlearn.agents.random_agent",
+         "TabularAgent": "qlearn.agents.tabular", "RULES": "qlearn.agents.tabular"}
 
 
-def q_learning(**hyper) -> TabularAgent:
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'qlearn.agents' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
+def _tabular(rule: str, hyper: dict):
+    from qlearn.agents.tabular import TabularAgent
+
+    return TabularAgent(rule=rule, **hyper)
+
+
+def q_learning(**hyper):
     """Q-learning (Watkins): bootstrap from the best next action."""
-    return TabularAgent(rule="q-learning", **hyper)
+    return _tabular("q-learning", hyper)
 
 
-def sarsa(**hyper) -> TabularAgent:
+def sarsa(**hyper):
     """SARSA: bootstrap from the next action the agent actually takes (on-policy)."""
-    return TabularAgent(rule="sarsa", **hyper)
+    return _tabular("sarsa", hyper)
 
 
-def expected_sarsa(**hyper) -> TabularAgent:
+def expected_sarsa(**hyper):
     """Expected SARSA: bootstrap from the policy's expectation over next actions."""
-    return TabularAgent(rule="expected-sarsa", **hyper)
+    return _tabular("expected-sarsa", hyper)
 
 
-def double_q(**hyper) -> TabularAgent:
+def double_q(**hyper):
     """Double Q-learning (van Hasselt 2010): two tables, one picks, the other values."""
-    return TabularAgent(rule="double-q", **hyper)
+    return _tabular("double-q", hyper)
 
 
-def random() -> RandomAgent:
-    """The uniformly random baseline."""
+def random():
+    """The uniformly random baseline (`qlearn.agents.random_agent.RandomAgent`)."""
+    from qlearn.agents.random_agent import RandomAgent
+
     return RandomAgent()
 
 
 def make_agent(algo: str, **hyper):
-    """The agent named `algo` ("q-learning", "sarsa", "expected-sarsa", "double-q", "random")."""
+    """The tabular agent named `algo` ("q-learning", "sarsa", "expected-sarsa", "double-q", "random").
+
+    The deep agents need the env's spec and a `DQNConfig`, so they are built elsewhere: say so
+    rather than call them unknown.
+    """
     if algo == "random":
-        return RandomAgent()
-    if algo not in RULES:
+        return random()
+    if algo in DEEP_ALGOS:
+        raise QlearnError(f"{algo} is a deep agent, which make_agent does not build (it needs the env's spec); "
+                          f"train it with qlearn.train(algo={algo!r}) or build "
+                          "qlearn.agents.dqn.DQNAgent(config=DQNConfig(), spec=env.spec).")
+    if algo not in TABULAR_RULES:
         raise QlearnError(f"Unknown algo {algo!r}; choose one of {', '.join(ALGOS)}.")
-    return TabularAgent(rule=algo, **hyper)
+    return _tabular(algo, hyper)
 
 
-__all__ = ["ALGOS", "DEEP_ALGOS", "RandomAgent", "TabularAgent", "Transition", "double_q", "expected_sarsa",
-           "make_agent", "q_learning", "random", "sarsa"]
+__all__ = ["ALGOS", "DEEP_ALGOS", "RULES", "RandomAgent", "TABULAR_RULES", "TabularAgent", "Transition",
+           "double_q", "expected_sarsa", "make_agent", "q_learning", "random", "sarsa"]

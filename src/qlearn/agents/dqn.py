@@ -31,129 +31,15 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from qlearn import exploration
-from qlearn.agents import replay as replay_lib
-from qlearn.agents import td
+import qlearn.exploration as exploration
+import qlearn.agents.replay as replay_lib
+import qlearn.agents.td as td
 from qlearn.agents.base import Transition
 from qlearn.agents.networks import build_network, encode_observations
+from qlearn.agents.dqn_config import (  # noqa: F401 (re-exported: their home before the jax-free module)
+    LOSSES, OPTIMIZERS, DQNConfig, q_network_config, validate_dqn)
 from qlearn.errors import QlearnError
 from qlearn.schedules import Schedule, as_schedule
-
-LOSSES = ("huber", "mse")
-OPTIMIZERS = ("adam", "sgd")
-
-
-@dataclasses.dataclass(frozen=True)
-class DQNConfig:
-    """The static choices and sizes of a DQN (saved in run.json under "dqn").
-
-    Attributes:
-        hidden: units of each hidden layer of the built-in MLP.
-        dueling: a dueling head (value + advantage streams).
-        linear: a single bias-free linear layer instead of the MLP (the book's chapter 5 Q-network).
-        learning_rate: the optimiser's step size (> 0).
-        optimizer: "adam" or "sgd".
-        max_grad_norm: clip gradients to this global norm; None: no clipping.
-        loss: "huber" (smooth L1, delta 1) or "mse".
-        replay: learn from a replay buffer; False learns from the latest transitions only.
-        buffer_size: transitions the replay buffer holds (all envs together).
-        batch_size: transitions per gradient step (with replay).
-        learning_starts: env steps before the first gradient step.
-        train_frequency: env steps of each env between rounds of gradient steps.
-        gradient_steps: gradient steps per round.
-        target_update: env steps between target network updates; 0 means no target network
-            (bootstrap from the online network itself).
-        tau: target update weight: 1 copies the online network, < 1 is Polyak averaging
-            target <- tau * online + (1 - tau) * target.
-        double: double DQN targets (the online network picks a', the target network values it).
-        n_step: steps summed before bootstrapping (1 is plain one-step Q-learning).
-        prioritized: prioritized replay (proportional).
-        per_alpha: how strongly priorities shape sampling (0 is uniform).
-        per_beta: the importance-weight exponent at the start; it rises linearly to 1 by the end
-            of the step budget.
-        num_envs: parallel envs per lane, stepped together.
-        exploration_fraction: share of the step budget over which epsilon falls linearly from
-            `epsilon` to `epsilon_min` (with an episode budget, `epsilon_decay` per episode applies).
-    """
-
-    hidden: tuple[int, ...] = (64, 64)
-    dueling: bool = False
-    linear: bool = False
-    learning_rate: float = 1e-3
-    optimizer: str = "adam"
-    max_grad_norm: float | None = 10.0
-    loss: str = "huber"
-    replay: bool = True
-    buffer_size: int = 50_000
-    batch_size: int = 64
-    learning_starts: int = 1000
-    train_frequency: int = 4
-    gradient_steps: int = 1
-    target_update: int = 500
-    tau: float = 1.0
-    double: bool = False
-    n_step: int = 1
-    prioritized: bool = False
-    per_alpha: float = 0.6
-    per_beta: float = 0.4
-    num_envs: int = 1
-    exploration_fraction: float = 0.1
-
-    def to_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        out["hidden"] = list(self.hidden)
-        return out
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "DQNConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        data = {k: v for k, v in data.items() if k in known}
-        if "hidden" in data:
-            data["hidden"] = tuple(data["hidden"])
-        return cls(**data)
-
-
-def q_network_config(learning_rate: float = 0.1) -> DQNConfig:
-    """The book's chapter 5 Q-network: linear on one-hot states, no replay or target, plain SGD."""
-    return DQNConfig(linear=True, learning_rate=learning_rate, optimizer="sgd", max_grad_norm=None, loss="mse",
-                     replay=False, learning_starts=0, train_frequency=1, gradient_steps=1, target_update=0)
-
-
-def validate_dqn(config: DQNConfig) -> None:
-    """Refuse impossible sizes and settings with one sentence each."""
-    whole = {"buffer_size": 1, "batch_size": 1, "learning_starts": 0, "train_frequency": 1,
-             "gradient_steps": 1, "target_update": 0, "n_step": 1, "num_envs": 1}
-    for name, least in whole.items():
-        value = getattr(config, name)
-        if not isinstance(value, int) or isinstance(value, bool) or value < least:
-            raise QlearnError(f"{name} must be a whole number >= {least}, got {value!r}.")
-    if not config.learning_rate > 0:
-        raise QlearnError(f"learning_rate must be > 0, got {config.learning_rate!r}; e.g. 1e-3.")
-    if config.max_grad_norm is not None and not config.max_grad_norm > 0:
-        raise QlearnError(f"max_grad_norm must be > 0 (or None for no clipping), got {config.max_grad_norm!r}.")
-    if config.loss not in LOSSES:
-        raise QlearnError(f"Unknown loss {config.loss!r}; choose huber or mse.")
-    if config.optimizer not in OPTIMIZERS:
-        raise QlearnError(f"Unknown optimizer {config.optimizer!r}; choose adam or sgd.")
-    if not 0.0 < config.tau <= 1.0:
-        raise QlearnError(f"tau must be in (0, 1], got {config.tau!r}; 1 copies the online network.")
-    if not 0.0 <= config.exploration_fraction <= 1.0:
-        raise QlearnError(f"exploration_fraction must be in [0, 1], got {config.exploration_fraction!r}.")
-    if not 0.0 <= config.per_alpha <= 1.0 or not 0.0 <= config.per_beta <= 1.0:
-        raise QlearnError(f"per_alpha and per_beta must be in [0, 1], got {config.per_alpha!r} and {config.per_beta!r}.")
-    if config.replay:
-        rows = config.buffer_size // config.num_envs
-        if config.batch_size > config.buffer_size:
-            raise QlearnError(f"batch_size {config.batch_size} is larger than buffer_size {config.buffer_size}; "
-                              "a batch is drawn from the buffer, so make the buffer at least as large.")
-        if rows <= config.n_step:
-            raise QlearnError(f"buffer_size {config.buffer_size} over {config.num_envs} envs leaves {rows} rows, "
-                              f"too few for {config.n_step}-step returns; make the buffer larger.")
-    else:
-        if config.prioritized:
-            raise QlearnError("prioritized replay needs a replay buffer; drop --no-replay or --per.")
-        if config.n_step > 1:
-            raise QlearnError(f"{config.n_step}-step returns need a replay buffer; drop --no-replay or use --n-step 1.")
 
 
 @struct.dataclass

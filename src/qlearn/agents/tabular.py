@@ -13,11 +13,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from qlearn import exploration
+import qlearn.exploration as exploration
+from qlearn.agents.algos import TABULAR_RULES
 from qlearn.agents.base import Transition
 from qlearn.schedules import Schedule, as_schedule
 
-RULES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
+RULES = TABULAR_RULES
 
 
 # -- TD targets (unbatched) --------------------------------------------------------------------

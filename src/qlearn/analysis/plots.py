@@ -246,7 +246,7 @@ def schedule_curves(record: dict, frame=None) -> dict[str, tuple[np.ndarray, np.
     Per-step schedules are placed by the mean episode length in metrics.csv (`frame`), if given.
     """
     from qlearn.schedules import constant, exponential
-    from qlearn.training import schedule_from_dict
+    from qlearn.training.config import schedule_from_dict
 
     config = record["config"]
     point = (record.get("points") or [config])[0]

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from qlearn import exploration
+import qlearn.exploration as exploration
 from qlearn.bandits import _sampling
 from qlearn.bandits.simulate import SimResult, check_sizes, compiler_options, split_runs, step_keys
 from qlearn.errors import QlearnError

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from qlearn import exploration
+import qlearn.exploration as exploration
 from qlearn.bandits import _sampling
 from qlearn.errors import QlearnError
 

@@ -5,10 +5,10 @@ from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
 from qlearn.envs.core import EnvSpec, NativeEnv, TabularEnv, TransitionTable
 from qlearn.envs.frozen_lake import FrozenLake, generate_random_map
-from qlearn.envs.gymnasium import HostEnv, to_gymnasium
+from qlearn.envs.gymnasium import HostEnv
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
-from qlearn.envs.registry import make, native_ids
+from qlearn.envs.registry import make, native_ids, to_gymnasium
 from qlearn.envs.taxi import Taxi
 from qlearn.envs import wrappers  # noqa: E402 (after the envs it wraps)
 from qlearn.envs.wrappers import discrete_actions, discretize, normalize_observation, observation_stats

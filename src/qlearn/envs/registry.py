@@ -14,13 +14,14 @@ import logging
 from typing import Any, Callable, NamedTuple
 
 import gymnasium
+from gymnasium.utils import seeding
 
 from qlearn.envs.acrobot import Acrobot
 from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
-from qlearn.envs.core import NativeEnv
+from qlearn.envs.core import NativeEnv, TabularEnv
 from qlearn.envs.frozen_lake import FrozenLake
-from qlearn.envs.gymnasium import HostEnv
+from qlearn.envs.gymnasium import HostEnv, NativeGymnasiumEnv
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.taxi import Taxi
@@ -122,3 +123,37 @@ def make(env_id_or_env, **kwargs):
     if env in gymnasium.registry:
         return HostEnv(gymnasium.make(env, **kwargs))
     raise _unknown_id(env)
+
+
+def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
+    """A native env as a `gymnasium.Env` with Gymnasium's single-env semantics.
+
+    Args:
+        env: a native env (`make("Taxi-v4")`, `make("CartPole-v1")`).
+        params: env params to run with (default `env.default_params`). Rendering always draws with
+            Gymnasium's env for `env.spec.id` and `env.spec.kwargs`, whatever the params.
+        render_mode: None, "ansi" or "rgb_array" for tabular envs; Gymnasium's render modes for
+            classic-control envs.
+        seed: seeds the env's generator, as a first `reset(seed=seed)` would.
+
+    Tabular envs run their compiled native step with Discrete spaces; the time limit is part of the
+    env (truncated is set by the native step), so no TimeLimit wrapper is needed. Calling `step`
+    after an episode ended, without `reset`, raises `ResetNeeded`: the native step has already
+    started the next episode. Classic-control envs come back as `gymnasium.make(env.spec.id,
+    **env.spec.kwargs)`, which has the same dynamics but cannot take other params.
+    """
+    if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
+        if params is not None:
+            raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "
+                              "leave params out, or set the constants on the returned env's .unwrapped.")
+        render = {} if render_mode is None else {"render_mode": render_mode}
+        gym_env = gymnasium.make(env.spec.id, **render, **env.spec.kwargs)
+        if seed is not None:
+            gym_env.unwrapped.np_random = seeding.np_random(seed)[0]
+        return gym_env
+    return NativeGymnasiumEnv(env, params=params, render_mode=render_mode, seed=seed)
+
+
+def _is_plain_native(env: NativeEnv) -> bool:
+    """Whether `env` is a registered native env class itself (not a wrapper around one)."""
+    return any(type(env) is native.constructor for native in NATIVE.values())

@@ -1,6 +1,6 @@
 """The optional tuning backends: Optuna (TPE with median pruning) and Ray (trials over a cluster).
 
-Both build on the pieces of `qlearn.tune`: a trial is one or more configs trained as one vmapped
+Both build on the pieces of `qlearn.tune` (`vmap`, `trials`): a trial is one or more configs trained as one vmapped
 program over their seeds, scored by the IQM of the per-seed scores with a bootstrap interval, and
 saved as a run folder.
 
@@ -25,12 +25,16 @@ from typing import Any, Callable
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.training import BLOCK_STEPS, TrainConfig
-from qlearn.tune import (METRICS, Range, Trial, enable_compile_cache, evaluate_points, run_points, save_trial,
-                         score_trial, train_points)
+from qlearn.training.config import BLOCK_STEPS, TrainConfig
+from qlearn.tune.space import Range
+from qlearn.tune.trials import METRICS, Trial, score_trial
+from qlearn.tune.vmap import enable_compile_cache, evaluate_points, run_points, save_trial, train_points, trial_result
+
 
 # Optuna prunes between chunks; shorter chunks give the pruner more points to compare.
 OPTUNA_CHUNK_STEPS = 8 * BLOCK_STEPS
+
+
 _COLUMNS = {"return": 0, "length": 1, "success": 5}
 
 
@@ -95,8 +99,6 @@ def run_optuna(config: TrainConfig, space: dict, metric: str, n_trials: int, eva
         evaluation = evaluate_points(result, eval_episodes, seed=config.seed + 1)[0]
         trial = score_trial(optuna_trial.number, point, evaluation, metric)
         if root is not None:
-            from qlearn.tune import trial_result
-
             save_trial(trial_result(result, 0), evaluation, trial, root, 1, metric)
         trials.append(trial)
         return trial.iqm
@@ -110,8 +112,8 @@ def run_optuna(config: TrainConfig, space: dict, metric: str, n_trials: int, eva
 def _ray_batch(config_dict: dict, points: list[dict], metric: str, eval_episodes: int, root: str | None,
                first_number: int) -> tuple[list[Trial], str]:
     """One Ray task: train `points` x seeds as one program, score and save them."""
-    import qlearn  # noqa: F401  (sets XLA_FLAGS before jax starts in a fresh worker)
-
+    # No `import qlearn` needed for XLA_FLAGS: unpickling this function imported its module, so
+    # qlearn/__init__.py ran before jax started in this worker.
     config = TrainConfig.from_dict(config_dict)
     path = None if root is None else Path(root)
     if path is not None:

@@ -4,7 +4,7 @@ All lanes' envs (L lanes x E = `agent.num_envs` envs each) are sub-envs of one G
 `SyncVectorEnv` that resets an ending episode in the same step, so a step hands back the reset
 obs for acting and `info["final_obs"]` for the transition. Acting, observing and learning are the
 agent's pure functions, jitted and vmapped over lanes, in the order of
-`qlearn.deep_step.make_iteration`: `train_frequency` env steps (act, step, observe), then one
+`qlearn.training.deep_loop.make_iteration`: `train_frequency` env steps (act, step, observe), then one
 learn round (target update, `gradient_steps` gradient steps). To cut dispatches, each env step
 is one compiled call (`make_host_step`): observe the step's transitions (and learn, after an
 iteration's last step), then act on the next obs, which is the same order.
@@ -23,10 +23,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn.agents import Transition
-from qlearn.deep_step import NO_STEP_LIMIT, learn_round
-from qlearn.host import _chunk_entry, batched_act, final_obs, host_rollouts, lane_envs, obs_array, step_flags, vector_env
-from qlearn.training import METRIC_COLUMNS, Lane, SolveTracker, TrainResult, chunk_length, initial_agent_states
+from qlearn.agents.base import Transition
+from qlearn.training.chunks import chunk_entry
+from qlearn.training.config import METRIC_COLUMNS
+from qlearn.training.deep_loop import NO_STEP_LIMIT, learn_round
+from qlearn.training.host_envs import batched_act, final_obs, host_rollouts, lane_envs, obs_array, step_flags, vector_env
+from qlearn.training.lanes import Lane, initial_agent_states
+from qlearn.training.result import TrainResult
 
 
 def make_host_step(agent) -> Callable:
@@ -86,7 +89,7 @@ class HostRun:
 
 
 def lane_active(run: HostRun, episodes: int, steps: int | None) -> np.ndarray:
-    """[L] bool: the lane still has budget (as `deep_step.is_active`)."""
+    """[L] bool: the lane still has budget (as `deep_loop.is_active`)."""
     limit = NO_STEP_LIMIT if steps is None else steps
     return (run.episodes_done < episodes) & (run.steps_done < limit)
 
@@ -144,7 +147,7 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
         run.actions = np.asarray(actions).ravel()
 
 
-def start(config, env, agents, n_lanes: int) -> tuple[HostRun, Callable]:
+def start(config, env, agents, n_lanes: int, compile_init: bool = True) -> tuple[HostRun, Callable]:
     """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
     the first actions."""
     agent = agents[0]
@@ -153,7 +156,7 @@ def start(config, env, agents, n_lanes: int) -> tuple[HostRun, Callable]:
     obs = obs_array(vec.reset(seed=config.seed * 1_000_003)[0])  # sub-env i gets seed + i
     host_step = make_host_step(agent)
     rng = np.random.default_rng(config.seed)
-    states = initial_agent_states(config, env, agents)
+    states = initial_agent_states(config, env, agents, compile_init)
     obs_lanes = obs.reshape(n_lanes, n_envs, *obs.shape[1:])
     idle = idle_transitions(obs_lanes, n_lanes, n_envs)
     states, actions = host_step(states, idle, np.zeros(n_lanes, bool), False, obs_lanes,
@@ -178,7 +181,7 @@ def as_lanes(run: HostRun, n_envs: int) -> Lane:
 
 def host_greedy_returns(config, env, agent) -> Callable:
     """`returns(states [L]) -> [L, solve_episodes]` greedy returns on fresh seeds at each call
-    (the host twin of `training.native_returns`); the batched act is compiled once."""
+    (the host twin of `greedy_evaluations.native_returns`); the batched act is compiled once."""
     act = batched_act(agent, explore=False)
     calls = 0
 
@@ -191,16 +194,17 @@ def host_greedy_returns(config, env, agent) -> Callable:
     return returns
 
 
-def train_host_deep(config, env, points, agents, on_chunk: Callable | None = None) -> TrainResult:
-    """Train a deep agent on a host env until every lane has used its budget (`config.episodes`,
-    `config.steps`), in chunks of `chunk_length(config)` env steps per lane, each followed by a
-    greedy evaluation (best parameters, solved early stop) and `on_chunk(result)`."""
+def train_host_deep(config, env, points, agents, kind, on_chunk: Callable | None = None) -> TrainResult:
+    """Train a deep agent (`kind`: its `AgentKind`) on a host env until every lane has used its
+    budget (`config.episodes`, `config.steps`), in chunks of `kind.chunk_length(config)` env steps
+    per lane, each followed by a greedy evaluation (best parameters, solved early stop) and
+    `on_chunk(result)`."""
     began = time.perf_counter()
     agent = agents[0]
     n_lanes = len(points) * config.seeds
-    run, host_step = start(config, env, agents, n_lanes)
-    per_chunk = max(1, chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
-    tracker = SolveTracker(config, env.spec, host_greedy_returns(config, env, agent), began)
+    run, host_step = start(config, env, agents, n_lanes, kind.compile_init)
+    per_chunk = max(1, kind.chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
+    summarise = kind.summariser(config, env.spec, lambda: host_greedy_returns(config, env, agent), began)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=as_lanes(run, agent.num_envs),
                          chunk_log=[], compile_seconds=0.0, train_seconds=0.0)
     try:
@@ -214,8 +218,9 @@ def train_host_deep(config, env, points, agents, on_chunk: Callable | None = Non
             result.train_seconds += seconds
             result.lanes = as_lanes(run, agent.num_envs)
             # A deep lane's chunk stats read only the state after the chunk (the one before was donated).
-            result.chunk_log.append(_chunk_entry(result.lanes.agent, result.lanes.agent, run.episodes_done, seconds))
-            result.stopped_early = tracker.evaluate(result)
+            stats = jax.vmap(kind.lane_stats)(result.lanes.agent, result.lanes.agent)
+            result.chunk_log.append(chunk_entry(stats, run.episodes_done, seconds))
+            result.stopped_early = summarise(result)
             if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
                 break
     finally:

@@ -1,7 +1,7 @@
-"""One iteration of a deep agent in the compiled loop: `train_frequency` steps of `num_envs`
-parallel envs, then `gradient_steps` gradient steps.
+"""The deep agents' compiled loop: one iteration is `train_frequency` steps of `num_envs`
+parallel envs, then `gradient_steps` gradient steps; a block is whole iterations.
 
-The tabular loop (`qlearn.training.make_step`) learns after every env step. A deep agent learns
+The tabular loop (`qlearn.training.tabular_loop.make_step`) learns after every env step. A deep agent learns
 every `train_frequency` steps, and that schedule is written into the program's structure (an inner
 scan over env steps, then a loop over gradient steps) rather than tested with `lax.cond` at every
 step: under `vmap` a cond on a per-lane counter runs both branches, so every step would pay for a
@@ -13,13 +13,17 @@ A lane of a deep agent holds `E = num_envs` envs: `env_state` [E], `obs` [E, *ob
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from qlearn.agents import Transition
+from qlearn.agents.base import Transition
+from qlearn.agents.dqn import DQNAgent
 from qlearn.envs.core import NO_TIME_LIMIT
+from qlearn.training.config import BLOCK_STEPS
+from qlearn.training.lanes import Lane, episode_bookkeeping, record_block
 
 # "No step budget": the largest int32 step counter, as for "no time limit".
 NO_STEP_LIMIT = NO_TIME_LIMIT
@@ -39,20 +43,6 @@ def is_active(lane, episodes: int, steps: int | None):
     """bool: the lane still has budget (episodes and env steps)."""
     limit = NO_STEP_LIMIT if steps is None else steps
     return (lane.episodes_done < episodes) & (lane.agent.step < limit)
-
-
-def episode_bookkeeping(totals, mask, reward, penalty, terminated, truncated, success, finished, done):
-    """A step's share of the episode metrics, for one env ([3] totals) or several ([E, 3]).
-
-    Returns `(totals, row)`: the running return, length and penalties to carry on (zeroed where
-    the episode ended), and the METRIC_COLUMNS of the episode so far followed by whether it
-    ended here in an active lane ([7] or [E, 7]; `training.record_block` files the ended rows).
-    """
-    step_totals = jnp.stack([reward, jnp.ones_like(reward), penalty.astype(jnp.float32)], axis=-1)
-    totals = totals + jnp.expand_dims(mask, -1) * step_totals
-    row = jnp.stack([totals[..., 0], totals[..., 1], terminated, truncated, totals[..., 2], success, finished],
-                    axis=-1).astype(jnp.float32)
-    return totals * jnp.expand_dims(1.0 - done.astype(jnp.float32), -1), row
 
 
 def learn_round(agent, state, active, update_noise=None):
@@ -107,8 +97,73 @@ def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
     return iteration
 
 
-def initial_deep_lane_parts(env, agent, params, key: jax.Array):
-    """(env_state [E], obs [E, ...], action [E], episode_totals [E, 3]) at the start of training."""
+def start_lane(env, agent, agent_state, params, key: jax.Array, act_key=None):
+    """(env_state [E], obs [E, ...], action [E], episode_totals [E, 3]) at the start of training
+    (the first actions are chosen by the first iteration, so `agent_state` and `act_key` go unused)."""
+    del agent_state, act_key
     keys = jax.random.split(key, agent.num_envs)
     obs, env_state = jax.vmap(lambda k: env.reset(k, params))(keys)
     return env_state, obs, jnp.zeros(agent.num_envs, jnp.int32), jnp.zeros((agent.num_envs, 3), jnp.float32)
+
+
+def make_block(env, agent, episodes: int, steps: int | None) -> Callable:
+    """`run_block(lane, params) -> lane` for a deep agent: whole iterations (`make_iteration`)."""
+    iteration = make_iteration(env, agent, episodes, steps)
+    n_iterations = iterations_per_block(agent, BLOCK_STEPS)
+    shape = (n_iterations, agent.config.train_frequency, agent.num_envs)
+    n_noise = env.noise_size + agent.noise_size
+
+    updates_shape = (n_iterations, agent.config.gradient_steps, agent.update_noise_size)
+
+    def run_block(lane: Lane, params) -> Lane:
+        key, block_key, update_key = jax.random.split(jax.random.wrap_key_data(lane.key_data), 3)
+        flat = jax.random.uniform(block_key, (n_noise, int(np.prod(shape)))).T  # step-minor, as below
+        resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(flat)
+        noise = flat.reshape(*shape, n_noise)
+        resets = jax.tree.map(lambda x: x.reshape(*shape, *x.shape[1:]), resets)
+        update_noise = jax.random.uniform(update_key, updates_shape[::-1]).T  # step-minor likewise
+        episodes_before = lane.episodes_done
+        lane = lane.replace(key_data=jax.random.key_data(key))
+        lane, rows = jax.lax.scan(lambda ln, xs: iteration(ln, *xs, params), lane, (noise, resets, update_noise))
+        return lane.replace(metrics=record_block(lane.metrics, episodes_before, rows.reshape(-1, rows.shape[-1])))
+
+    return run_block
+
+
+def block_steps(agent) -> int:
+    """Env steps of one block: the whole iterations closest to BLOCK_STEPS."""
+    return iterations_per_block(agent, BLOCK_STEPS) * steps_per_iteration(agent)
+
+
+def chunk_length(config) -> int:
+    """Env steps per lane of a full chunk: `eval_every` when the agent evaluates on its own schedule
+    (so every chunk ends in an evaluation), else `chunk_steps`."""
+    return config.eval_every if config.eval_every is not None else config.chunk_steps
+
+
+def lane_stats(before, after) -> dict[str, jax.Array]:
+    """Per-chunk numbers of one deep lane: counters, exploration rate and the latest loss (the state
+    before the chunk is not read: the host loop has donated it)."""
+    del before
+    return {"step": after.step, "episode": after.episode, "epsilon": after.epsilon(after.step, after.episode),
+            "loss": after.loss}
+
+
+def build_agent(config, point: dict[str, Any], epsilon, spec=None, network=None) -> DQNAgent:
+    """The deep agent of one grid point (`network`: a user's own Flax module or `KerasQNetwork`
+    instead of the built-in one)."""
+    return DQNAgent(config=config.dqn_config(), spec=spec, gamma=point["gamma"], epsilon=epsilon,
+                    steps=config.steps, network=network, tie_break=config.tie_break, rule=config.algo)
+
+
+def summary_extras(config, result) -> dict[str, Any]:
+    """A deep run's extras in summary.json: its budget and preset, and what the evaluations during
+    training found."""
+    best = result.best_return
+    return {
+        "steps": config.steps, "preset": config.preset,
+        "best_eval_return": None if best is None else best.astype(float).tolist(),
+        "solved_step": None if result.solved_step is None else result.solved_step.astype(int).tolist(),
+        "solved_seconds": None if result.solved_seconds is None else
+        [None if np.isnan(x) else float(x) for x in result.solved_seconds],
+    }

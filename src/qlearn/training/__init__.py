@@ -1,0 +1,49 @@
+"""The training wing: from a config to trained lanes (`train`) and to a run folder (`run`).
+
+One module per stage, in the order the data flows:
+
+    config.py          TrainConfig, its validation and grid (no JAX)
+    build.py           the env, grid points and agents of a config
+    kinds.py           the agent kinds (tabular, random, deep): one table of hooks each
+    lanes.py           Lane, the whole state of one grid point x seed; how lanes start
+    tabular_loop.py    the tabular agents' compiled step and block
+    deep_loop.py       the deep agents' compiled iteration and block
+    chunks.py          blocks -> one compiled chunk; lanes split across devices
+    greedy_evaluations.py   deep agents' evaluations during training (best params, solved)
+    host_envs.py  host_loop.py  host_deep_loop.py   the same agents on Gymnasium envs
+    result.py          TrainResult
+    driver.py          train()
+    agent_files.py     an agent's state in a run folder (qtable.npy, params msgpack)
+    runner.py          run(): train into a run folder with checkpoints, resume, Ctrl-C, trackers
+
+Names are loaded on first use (PEP 562), so `qlearn.training.config` imports without JAX.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# name -> the module of this package that defines it.
+_HOMES = {
+    "TrainConfig": "config", "GRID_PARAMS": "config", "METRIC_COLUMNS": "config", "BLOCK_STEPS": "config",
+    "validate": "config", "schedule_to_dict": "config", "schedule_from_dict": "config",
+    "make_env": "build", "unwrap": "build", "prepare": "build", "agent_for": "build",
+    "epsilon_schedule": "build", "resolve_config": "build",
+    "AgentKind": "kinds", "kind_of": "kinds",
+    "Lane": "lanes", "initial_lanes": "lanes", "initial_agent_states": "lanes", "recent_mean_return": "lanes",
+    "TrainResult": "result", "GreedyEvaluations": "greedy_evaluations",
+    "train": "driver", "run": "runner", "Run": "runner", "RunSummary": "runner",
+}
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(importlib.import_module(f"qlearn.training.{_HOMES[name]}"), name)
+    raise AttributeError(f"module 'qlearn.training' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))
+
+
+__all__ = sorted(_HOMES)

@@ -1,0 +1,99 @@
+"""From a config to the things that train: the env (with its wrappers), the grid points and their agents."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from qlearn.agents.dqn_config import DQNConfig
+from qlearn.errors import QlearnError
+from qlearn.training.config import TrainConfig, is_schedule, validate
+from qlearn.training.kinds import kind_of
+
+
+def make_env(config: TrainConfig):
+    """The env of `config`: `make(env, **env_kwargs)`, then its wrappers in order."""
+    from qlearn.envs import make
+
+    env = make(config.env, **config.env_kwargs)
+    if config.wrappers:
+        from qlearn.envs import wrappers
+
+        for wrapper in config.wrappers:
+            env = wrappers.from_config(env, wrapper)
+    return env
+
+
+def unwrap(env):
+    """(the innermost env, the configs of the wrappers around it, innermost first)."""
+    configs = []
+    while hasattr(env, "wrapper_config"):
+        configs.insert(0, env.wrapper_config())
+        env = env.env
+    return env, configs
+
+
+def epsilon_schedule(config: TrainConfig, point: dict[str, Any], fraction: float = 0.0):
+    """The grid point's exploration rate: a schedule as given; a per-episode decay; a linear fall
+    over `fraction` of the step budget (a deep agent's `exploration_fraction`); else a constant."""
+    from qlearn.schedules import exponential, linear
+
+    epsilon = point["epsilon"]
+    if is_schedule(epsilon):
+        return epsilon
+    if point["epsilon_decay"] is not None:
+        return exponential(epsilon, point["epsilon_decay"], end=point["epsilon_min"], per="episode")
+    if config.steps is not None and fraction > 0:
+        return linear(epsilon, point["epsilon_min"], max(1.0, fraction * config.steps))
+    return epsilon
+
+
+def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None):
+    """The agent of one grid point (`spec`: the env's, needed by deep agents; `network`: a user's
+    own Flax module or `KerasQNetwork` instead of the built-in one)."""
+    kind = kind_of(config)
+    epsilon = epsilon_schedule(config, point, kind.exploration_fraction(config))
+    return kind.build_agent(config, point, epsilon, spec, network)
+
+
+def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None = None, network=None):
+    """Validate `config` and build its env, grid points (`config.grid()` unless given) and agents
+    (`network`: a deep agent's own network instead of the built-in one)."""
+    validate(config)
+    if env is None:
+        env = make_env(config)
+    spec = env.spec
+    if spec.n_actions is None:
+        raise QlearnError(
+            f"{spec.id} has a continuous action space and {config.algo} picks one of finitely many actions; "
+            "wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5) (or pass --discrete-actions 5).")
+    if not spec.is_tabular and kind_of(config).needs_table:
+        raise QlearnError(
+            f"{spec.id} has a continuous observation space {spec.obs_shape} and {config.algo} needs a "
+            "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
+            "(bins), or use a deep Q-network.")
+    points = config.grid() if points is None else points
+    agents = [agent_for(config, point, spec, network) for point in points]
+    return env, points, agents
+
+
+def resolve_config(config: TrainConfig | None, env, overrides: dict[str, Any]) -> TrainConfig:
+    """The config `train` runs: `config` with `overrides` (DQNConfig fields go into `dqn`), and
+    the env actually trained on recorded, so the run can be rebuilt."""
+    overrides = dict(overrides)
+    if isinstance(env, str):  # `env` is both an argument and a config field: an id means the field
+        overrides["env"] = env
+    config = config or TrainConfig()
+    dqn_names = {f.name for f in dataclasses.fields(DQNConfig)} - {f.name for f in dataclasses.fields(TrainConfig)}
+    dqn_overrides = {k: overrides.pop(k) for k in list(overrides) if k in dqn_names}
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(TrainConfig)})
+    if unknown:
+        raise QlearnError(f"train() got unknown option(s) {', '.join(unknown)}; see qlearn.TrainConfig and "
+                          "qlearn.agents.dqn.DQNConfig for the options.")
+    config = dataclasses.replace(config, **overrides)
+    if dqn_overrides:
+        config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn_config(), **dqn_overrides))
+    if env is not None and not isinstance(env, str):
+        base, wrappers = unwrap(env)
+        config = dataclasses.replace(config, env=base.spec.id, env_kwargs=dict(base.spec.kwargs), wrappers=wrappers)
+    return config

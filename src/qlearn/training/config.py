@@ -1,0 +1,209 @@
+"""What defines a training run (`TrainConfig`), its validation and its grid, importable without JAX.
+
+A config may hold `qlearn.schedules.Schedule`s (which are JAX pytrees). This module never imports
+that module: a Schedule can only exist once `qlearn.schedules` is loaded, so `is_schedule` looks
+for the class in `sys.modules`, and `schedule_from_dict` imports it only when it has to build one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import sys
+from typing import Any
+
+import numpy as np
+
+from qlearn.agents.algos import ALGOS, DEEP_ALGOS
+from qlearn.agents.dqn_config import DQNConfig, q_network_config
+from qlearn.errors import QlearnError
+
+# Steps per block of pre-drawn uniforms. Small enough that a block's noise and episode rows for
+# 128 lanes stay in cache: 256 ran 256 Taxi seeds 1.2-1.5x faster than 1024 on a 2-core CPU.
+BLOCK_STEPS = 256
+# Columns of the per-episode metrics array.
+METRIC_COLUMNS = ("return", "length", "terminated", "truncated", "penalties", "success")
+GRID_PARAMS = ("alpha", "gamma", "epsilon", "epsilon_decay", "epsilon_min", "temperature", "initial_q")
+EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
+TIE_BREAKS = ("random", "first")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (saved as `run.json`).
+
+    Numeric hyperparameters may be lists: the run then trains every combination (a grid), each on
+    `seeds` seeds, in one compiled program.
+
+    Attributes:
+        env: environment id (Gymnasium's ids and older aliases).
+        env_kwargs: the env's own keyword arguments (`is_slippery`, `map_name`, ...).
+        wrappers: wrappers applied to the env in order, each a dict such as
+            {"kind": "discretize", "bins": [6, 6, 12, 12]} or {"kind": "discrete_actions", "n": 5}
+            (see `qlearn.envs.wrappers`).
+        algo: "q-learning", "sarsa", "expected-sarsa", "double-q", "random", "q-network" or "dqn".
+        episodes: episodes each seed trains for (deep agents: at most; `steps` may end it first).
+        seeds: number of independent seeds per grid point.
+        seed: the root seed; seed i of every grid point uses the i-th split of `key(seed)`.
+        alpha: learning rate in [0, 1] (a number, a list, or a `Schedule`).
+        gamma: discount in [0, 1].
+        epsilon: exploration rate in [0, 1] (the start value when it decays).
+        epsilon_decay: factor per episode (epsilon * decay**episode, not below epsilon_min);
+            None keeps epsilon constant.
+        epsilon_min: the floor epsilon decays to.
+        exploration: "epsilon-greedy", "boltzmann" or "greedy".
+        temperature: Boltzmann temperature.
+        initial_q: the value every Q-table entry starts at.
+        tie_break: "random" or "first" for ties between equal Q-values.
+        eval_episodes: greedy evaluation episodes per seed after training.
+        target_return: stop early once every lane's mean return over its last 100 episodes
+            reaches this; None trains all episodes.
+        chunk_steps: env steps per lane in one compiled call (progress and checkpoint period).
+        steps: env steps each seed trains for (all its parallel envs together); None: no step
+            budget. The usual budget of a deep agent.
+        eval_every: env steps per lane between greedy evaluations during training (deep agents;
+            None: after every chunk). Each evaluation plays `solve_episodes` episodes per lane,
+            keeps each lane's best parameters, and stops training once every lane is solved.
+        solve_episodes: greedy episodes of each evaluation during training (Gymnasium's "solved"
+            is a mean return over 100 episodes).
+        dqn: the deep agent's parts and sizes (`qlearn.agents.dqn_config.DQNConfig`); None: defaults.
+        preset: the name of the preset this config started from (`qlearn.presets`), for the record.
+    """
+
+    env: str = "Taxi-v4"
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    wrappers: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    algo: str = "q-learning"
+    episodes: int = 10_000
+    seeds: int = 4
+    seed: int = 0
+    alpha: Any = 0.1
+    gamma: Any = 0.9
+    epsilon: Any = 0.1
+    epsilon_decay: Any = None
+    epsilon_min: Any = 0.0
+    exploration: str = "epsilon-greedy"
+    temperature: Any = 1.0
+    initial_q: Any = 0.0
+    tie_break: str = "random"
+    eval_episodes: int = 1000
+    target_return: float | None = None
+    chunk_steps: int = 64 * BLOCK_STEPS
+    steps: int | None = None
+    eval_every: int | None = None
+    solve_episodes: int = 100
+    dqn: DQNConfig | None = None
+    preset: str | None = None
+
+    @property
+    def is_deep(self) -> bool:
+        """Whether the algo is a deep agent (what `qlearn.training.kinds.kind_of` picks the kind by)."""
+        return self.algo in DEEP_ALGOS
+
+    def dqn_config(self) -> DQNConfig:
+        """The deep agent's config: `dqn`, or the algo's default (chapter 5's Q-network, a DQN)."""
+        if self.dqn is not None:
+            return self.dqn
+        return q_network_config() if self.algo == "q-network" else DQNConfig()
+
+    def grid(self) -> list[dict[str, Any]]:
+        """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
+        values = {name: getattr(self, name) for name in GRID_PARAMS}
+        listed = [name for name, v in values.items() if isinstance(v, (list, tuple))]
+        points = []
+        for combo in itertools.product(*(values[name] for name in listed)):
+            points.append({**values, **dict(zip(listed, combo))})
+        return points
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (schedules as dicts)."""
+        out = dataclasses.asdict(self)
+        for name in GRID_PARAMS:
+            if is_schedule(getattr(self, name)):
+                out[name] = schedule_to_dict(getattr(self, name))
+        if self.dqn is not None:
+            out["dqn"] = self.dqn.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        data = dict(data)
+        for name in GRID_PARAMS:
+            if isinstance(data.get(name), dict):
+                data[name] = schedule_from_dict(data[name])
+        if isinstance(data.get("dqn"), dict):
+            data["dqn"] = DQNConfig.from_dict(data["dqn"])
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def is_schedule(value) -> bool:
+    """Whether `value` is a `qlearn.schedules.Schedule` (none can exist before that module loads)."""
+    schedules = sys.modules.get("qlearn.schedules")
+    return schedules is not None and isinstance(value, schedules.Schedule)
+
+
+def schedule_to_dict(s) -> dict[str, Any]:
+    return {"kind": s.kind, "per": s.per, "start": float(s.start), "end": float(s.end), "rate": float(s.rate)}
+
+
+def schedule_from_dict(d: dict[str, Any]):
+    """The `Schedule` a `schedule_to_dict` dict describes (imports JAX: a schedule is a pytree)."""
+    import jax.numpy as jnp
+
+    from qlearn.schedules import Schedule
+
+    return Schedule(start=jnp.float32(d["start"]), end=jnp.float32(d["end"]), rate=jnp.float32(d["rate"]),
+                    kind=d["kind"], per=d["per"])
+
+
+def points_to_json(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Grid points with their schedules as dicts (run.json's "points")."""
+    return [{k: (schedule_to_dict(v) if is_schedule(v) else v) for k, v in p.items()} for p in points]
+
+
+# -- validation ----------------------------------------------------------------------------------
+def _numbers(value) -> list[float]:
+    """The plain numbers in a hyperparameter value (a number, list, or schedule's start/end)."""
+    items = value if isinstance(value, (list, tuple)) else [value]
+    out = []
+    for item in items:
+        if is_schedule(item):
+            out += [float(item.start), float(item.end)]
+        elif item is not None:
+            out.append(item)
+    return out
+
+
+def validate(config: TrainConfig) -> None:
+    """Refuse impossible settings with one sentence each."""
+    if config.algo not in ALGOS:
+        raise QlearnError(f"Unknown algo {config.algo!r}; choose one of {', '.join(ALGOS)}.")
+    for name in ("episodes", "seeds", "eval_episodes", "chunk_steps", "solve_episodes"):
+        value = getattr(config, name)
+        least = 0 if name == "eval_episodes" else 1
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
+            raise QlearnError(f"{name} must be a whole number >= {least}, got {value!r}.")
+    for name in ("alpha", "gamma", "epsilon", "epsilon_min"):
+        for v in _numbers(getattr(config, name)):
+            if not isinstance(v, (int, float, np.floating)) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
+                raise QlearnError(f"{name} must be between 0 and 1, got {v!r}.")
+    for v in _numbers(config.epsilon_decay):
+        if not isinstance(v, (int, float, np.floating)) or not 0.0 < v <= 1.0:
+            raise QlearnError(f"epsilon_decay is a factor per episode in (0, 1], got {v!r}; e.g. 0.999.")
+    for v in _numbers(config.temperature):
+        if not isinstance(v, (int, float, np.floating)) or v <= 0:
+            raise QlearnError(f"temperature must be > 0, got {v!r}.")
+    if config.exploration not in EXPLORATIONS:
+        raise QlearnError(f"Unknown exploration {config.exploration!r}; choose epsilon-greedy, boltzmann or greedy.")
+    decays = config.epsilon_decay if isinstance(config.epsilon_decay, (list, tuple)) else [config.epsilon_decay]
+    if None in decays and len(set(d is None for d in decays)) > 1:
+        raise QlearnError("epsilon_decay lists numbers and None together; give only decay factors, e.g. 1.0 for none.")
+    if config.tie_break not in TIE_BREAKS:
+        raise QlearnError(f"tie_break must be 'random' or 'first', got {config.tie_break!r}.")
+    for name in ("steps", "eval_every"):
+        value = getattr(config, name)
+        if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):
+            raise QlearnError(f"{name} must be a whole number >= 1 (or None), got {value!r}.")
+    if config.is_deep and config.exploration != "epsilon-greedy":
+        raise QlearnError(f"{config.algo} explores epsilon-greedily; got exploration {config.exploration!r}.")

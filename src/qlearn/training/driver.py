@@ -1,0 +1,83 @@
+"""`train`: every grid point on every seed, one compiled chunk after another, until the budget is used."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from qlearn.training.build import prepare, resolve_config
+from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
+from qlearn.training.config import TrainConfig
+from qlearn.training.greedy_evaluations import native_returns
+from qlearn.training.kinds import kind_of
+from qlearn.training.lanes import Lane, initial_lanes
+from qlearn.training.result import TrainResult
+
+
+def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = None,
+          chunk_log: list | None = None, on_chunk: Callable | None = None,
+          points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult:
+    """Train every grid point on every seed in one compiled program.
+
+    Args:
+        config: a `TrainConfig`; keyword `overrides` replace its fields (or build one).
+        env: an env object to use instead of making `config.env`, or an env id (which then
+            replaces `config.env`, as `train(env="Taxi-v4", episodes=...)` reads).
+        resume: lanes from a checkpoint (`qlearn.runs`) to carry on from.
+        chunk_log: the log of the chunks already run, when resuming.
+        on_chunk: called after each chunk as `on_chunk(result)` with the result so far (for
+            progress bars and checkpoints); returning True stops training.
+        points: the grid points to train (full dicts of GRID_PARAMS) instead of `config.grid()`,
+            e.g. random-search samples, which are not a product of lists.
+        network: a deep agent's network instead of the built-in MLP: any Flax module mapping
+            [B, *obs_shape] observations to [B, n_actions] values, or a `KerasQNetwork`.
+
+    Returns:
+        a `TrainResult`.
+    """
+    began = time.perf_counter()
+    config = resolve_config(config, env, overrides)
+    env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
+    kind = kind_of(config)
+    if getattr(env, "is_host", False):
+        return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
+    params = env.default_params
+    lanes = place_lanes(initial_lanes(config, env, agents, kind) if resume is None else resume)
+    # Made before the chunk program compiles: a deep kind starts compiling its evaluation rollouts
+    # in the background here, alongside (see `native_returns`).
+    summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
+        config, env, agents[0], params, states), began)
+    started = time.perf_counter()
+    chunk_steps = kind.chunk_length(config)
+    compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
+    result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes,
+                         chunk_log=list(chunk_log or []), compile_seconds=time.perf_counter() - started,
+                         train_seconds=sum(c["seconds"] for c in chunk_log or []))
+    block = kind.block_steps(agents[0])
+    previous, blocks = None, 0
+    while not finished(config, result):
+        started = time.perf_counter()
+        done_before = result.episodes_done
+        blocks = blocks_for_next_chunk(config, done_before, previous, blocks, block,
+                                       np.asarray(result.lanes.agent.step), chunk_steps)
+        previous = done_before
+        lanes, stats = compiled(result.lanes, params, jnp.int32(blocks))
+        done = np.asarray(lanes.episodes_done)  # waits for the chunk to finish
+        seconds = time.perf_counter() - started
+        result.lanes = lanes
+        result.train_seconds += seconds
+        result.chunk_log.append(chunk_entry(stats, done, seconds))
+        result.stopped_early = summarise(result)
+        if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
+            break
+    return result
+
+
+def finished(config: TrainConfig, result: TrainResult) -> bool:
+    """Every lane has used its budget: its episodes, or its env steps."""
+    if bool(np.all(result.episodes_done >= config.episodes)):
+        return True
+    return config.steps is not None and bool(np.all(np.asarray(result.lanes.agent.step) >= config.steps))

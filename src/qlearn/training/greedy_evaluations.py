@@ -1,0 +1,89 @@
+"""Greedy evaluations of a deep agent during training: each lane's best parameters, and the solved early stop."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qlearn.training.config import TrainConfig
+
+
+def solve_threshold(config: TrainConfig, spec) -> float | None:
+    """The mean greedy return that counts as solved: `target_return`, else Gymnasium's threshold."""
+    return config.target_return if config.target_return is not None else spec.reward_threshold
+
+
+def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
+    """`returns(states [L]) -> [L, solve_episodes]` greedy returns of every lane on a native env:
+    one compiled, vmapped rollout program, on fresh evaluation keys at each call.
+
+    The program compiles in a background thread, started here (`states`: lanes' agent states of
+    the right shapes): XLA compiles without holding Python's lock, so on a multi-core CPU it
+    overlaps the training program's compile and first chunk instead of adding seconds after them.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from qlearn.evaluation import rollouts
+
+    episodes = config.solve_episodes
+    n_lanes = jax.tree.leaves(states)[0].shape[0]
+    lane_returns = jax.jit(jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"]))
+    key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
+    keys = jax.random.split(key, n_lanes)
+    pool = ThreadPoolExecutor(max_workers=1)
+    compiling = pool.submit(lambda: lane_returns.lower(states, keys).compile())
+    pool.shutdown(wait=False)  # the thread ends when the compile does
+
+    def returns(states):
+        nonlocal key
+        key, now = jax.random.split(key)
+        return np.asarray(compiling.result()(states, jax.random.split(now, n_lanes)))
+
+    return returns
+
+
+class GreedyEvaluations:
+    """Greedy evaluations of a deep agent during training: best parameters and early stop (the deep
+    kind's `summariser`; call it after each chunk).
+
+    After each chunk every lane's greedy policy plays `solve_episodes` episodes (`returns()` makes
+    the evaluation function: the native path's compiled rollouts, or the host path's vector env,
+    made at once so that a compile can start early); a lane's parameters are kept
+    when they beat its best so far; training stops once every lane has been solved at some
+    evaluation (its best parameters then are solved ones, whatever later training did to the
+    network).
+    """
+
+    def __init__(self, config: TrainConfig, spec, returns: Callable[[], Callable], began: float):
+        self.config, self.began = config, began
+        self.threshold = solve_threshold(config, spec)
+        self.returns = returns()
+
+    def __call__(self, result) -> bool:
+        """Evaluate every lane, update the result's best/solved records; True when all solved."""
+        n_lanes = result.n_lanes
+        states = result.lanes.agent
+        mean = np.asarray(self.returns(states)).mean(axis=1)
+        steps = np.asarray(states.step)
+        seconds = time.perf_counter() - self.began
+        result.eval_log.append({"step": steps.tolist(), "seconds": seconds, "mean_return": mean.tolist()})
+        if result.best_return is None:
+            result.best_return = np.full(n_lanes, -np.inf)
+            result.solved_seconds = np.full(n_lanes, np.nan)
+            result.solved_step = np.full(n_lanes, -1, np.int64)
+            result.best_params = states.params
+        better = mean > result.best_return
+        result.best_return = np.where(better, mean, result.best_return)
+        result.best_params = jax.tree.map(
+            lambda new, old: jnp.where(better.reshape(-1, *[1] * (new.ndim - 1)), new, old),
+            states.params, result.best_params)
+        if self.threshold is None:
+            return False
+        newly = (mean >= self.threshold) & (result.solved_step < 0)
+        result.solved_seconds = np.where(newly, seconds, result.solved_seconds)
+        result.solved_step = np.where(newly, steps, result.solved_step)
+        return bool(np.all(result.solved_step >= 0))

@@ -1,0 +1,126 @@
+"""Agent kinds: what the training loops, the run folder and the summary do differently for a tabular
+agent, the random baseline and a deep agent, as one table of hooks chosen once from the config.
+
+    kind = kind_of(config)
+    kind.start_lane(...)        env state, obs, first action, running totals of a fresh lane
+    kind.make_block(...)        one block of the compiled program (native envs)
+    kind.train_host(...)        the whole host loop (Gymnasium envs)
+    kind.lane_stats(...)        a lane's per-chunk numbers (epsilon, max |dQ|, loss)
+    kind.summariser(...)        after each chunk: the early stop (and a deep agent's greedy
+                                evaluations, best parameters and solved records)
+    kind.save_state / load_state   the agent on disk: qtable.npy, or params msgpack + network.json
+
+No class hierarchy: a kind is a frozen dataclass of functions, so adding one is one more table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+from qlearn.agents.algos import DEEP_ALGOS
+from qlearn.training.config import BLOCK_STEPS, TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentKind:
+    """The hooks of one kind of agent (see the module docstring).
+
+    Attributes:
+        name: "tabular", "random" or "deep".
+        needs_table: the agent learns a Q-table, so the env's observations must be discrete.
+        compile_init: the agent's `init` is many small ops (a network): compile it, and when the
+            run has one grid point, start its lanes in the same program.
+        exploration_fraction: `(config) -> float` share of a step budget over which epsilon falls
+            linearly when no decay is given (0: no fall).
+        build_agent: `(config, point, epsilon, spec, network) -> agent` of one grid point.
+        start_lane: `(env, agent, agent_state, params, reset_key, act_key) -> (env_state, obs,
+            action, episode_totals)` of a lane at the start of training.
+        block_steps: `(agent) -> int` env steps of one block of the compiled program.
+        make_block: `(env, agent, episodes, steps) -> run_block(lane, params) -> lane`.
+        chunk_length: `(config) -> int` env steps per lane of a full chunk.
+        lane_stats: `(agent_state_before, agent_state_after) -> dict` per-chunk numbers of a lane.
+        summariser: `(config, spec, returns, began) -> summarise(result) -> bool` called after
+            each chunk; True stops training. `returns` is a zero-argument factory of the greedy
+            evaluation function `(states [L]) -> [L, episodes]` returns (built only if used).
+        train_host: `(config, env, points, agents, on_chunk) -> TrainResult` on a Gymnasium env.
+        save_state: `(result, path)` writes the agent's learned state into the run folder.
+        load_state: `(path, template, agents, env, params) -> (states, qtable, params_file)`.
+        saved_network: `(path) -> network or None` the network a saved run needs rebuilt first.
+        summary_extras: `(config, result) -> dict` the kind's extra keys in summary.json.
+    """
+
+    name: str
+    needs_table: bool
+    compile_init: bool
+    exploration_fraction: Callable[[TrainConfig], float]
+    build_agent: Callable[..., Any]
+    start_lane: Callable[..., tuple]
+    block_steps: Callable[[Any], int]
+    make_block: Callable[..., Callable]
+    chunk_length: Callable[[TrainConfig], int]
+    lane_stats: Callable[[Any, Any], dict]
+    summariser: Callable[..., Callable]
+    train_host: Callable[..., Any]
+    save_state: Callable[..., None]
+    load_state: Callable[..., tuple]
+    saved_network: Callable[..., Any]
+    summary_extras: Callable[..., dict]
+
+
+def _no_fraction(config: TrainConfig) -> float:
+    return 0.0
+
+
+def _chunk_steps(config: TrainConfig) -> int:
+    return config.chunk_steps
+
+
+def _no_network(path) -> None:
+    return None
+
+
+def _no_extras(config: TrainConfig, result) -> dict:
+    return {}
+
+
+def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
+    from qlearn.training import agent_files, tabular_loop
+    from qlearn.training.host_loop import train_host
+    from qlearn.training.lanes import target_return_reached
+
+    return AgentKind(
+        name=name, needs_table=needs_table, compile_init=False, exploration_fraction=_no_fraction,
+        build_agent=tabular_loop.build_agent, start_lane=tabular_loop.start_lane,
+        block_steps=lambda agent: BLOCK_STEPS, make_block=tabular_loop.make_block, chunk_length=_chunk_steps,
+        lane_stats=tabular_loop.lane_stats if needs_table else tabular_loop.counter_stats,
+        summariser=target_return_reached, train_host=train_host,
+        save_state=agent_files.save_qtables if needs_table else agent_files.save_nothing,
+        load_state=agent_files.load_qtables if needs_table else agent_files.load_nothing,
+        saved_network=_no_network, summary_extras=_no_extras)
+
+
+def _deep_kind() -> AgentKind:
+    from qlearn.training import agent_files, deep_loop
+    from qlearn.training.greedy_evaluations import GreedyEvaluations
+    from qlearn.training.host_deep_loop import train_host_deep
+
+    return AgentKind(
+        name="deep", needs_table=False, compile_init=True,
+        exploration_fraction=lambda config: config.dqn_config().exploration_fraction,
+        build_agent=deep_loop.build_agent, start_lane=deep_loop.start_lane, block_steps=deep_loop.block_steps,
+        make_block=deep_loop.make_block, chunk_length=deep_loop.chunk_length, lane_stats=deep_loop.lane_stats,
+        summariser=GreedyEvaluations, train_host=train_host_deep,
+        save_state=agent_files.save_network, load_state=agent_files.load_network,
+        saved_network=agent_files.saved_network, summary_extras=deep_loop.summary_extras)
+
+
+_KINDS: dict[str, AgentKind] = {}
+
+
+def kind_of(config: TrainConfig) -> AgentKind:
+    """The agent kind of `config.algo` (built once per process)."""
+    name = "deep" if config.algo in DEEP_ALGOS else "random" if config.algo == "random" else "tabular"
+    if name not in _KINDS:
+        _KINDS[name] = _deep_kind() if name == "deep" else _tabular_kind(name, needs_table=name == "tabular")
+    return _KINDS[name]

@@ -1,0 +1,261 @@
+"""`qlearn.run`: train a config into a run folder, as `qlearn train` does.
+
+    run = qlearn.run(env="Taxi-v4", episodes=2000, seeds=4, out="runs/taxi")
+    run.path, run.summary.to_dict(), run.result, run.evaluate(episodes=100)
+
+It checkpoints after the first chunk and then at most every 5 s, resumes from a checkpoint, logs to
+a tracker, evaluates the greedy policy beside the random baseline and the optimum, and saves the
+run (`qlearn.runs`). Ctrl-C stops after the running chunk (a second Ctrl-C at once), saves every
+finished chunk and raises `qlearn.errors.RunInterrupted`, which names the folder to resume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from qlearn.errors import QlearnError, RunInterrupted
+from qlearn.training.config import TrainConfig
+
+CHECKPOINT_SECONDS = 5.0
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSummary:
+    """What a finished run reports (summary.json, and `qlearn train --json`).
+
+    Attributes:
+        env, algo, seeds, episodes: the config's.
+        grid_points: hyperparameter combinations trained.
+        env_steps: env steps of all lanes together (idle steps not counted).
+        compile_seconds: compiling the chunk program; train_seconds: running it.
+        steps_per_second: env_steps / train_seconds.
+        wall_seconds: the whole call, evaluation included.
+        stopped_early: the target return (or solved) was reached before the budget.
+        run_dir: the run folder.
+        eval: the evaluation report (`qlearn.evaluation.EvaluationReport`).
+        optimal: the optimum's mean return, mean length and horizon optimum (exact tabular envs).
+        random: the random policy's numbers (as in `eval`).
+        extras: the agent kind's own keys (a deep run's budget, preset, best evaluation return,
+            solved step and seconds) and a tuning trial's "tune", placed as summary.json has them.
+    """
+
+    env: str
+    algo: str
+    seeds: int
+    episodes: int
+    grid_points: int
+    env_steps: int
+    compile_seconds: float
+    train_seconds: float
+    steps_per_second: float
+    wall_seconds: float
+    stopped_early: bool
+    run_dir: str
+    eval: Any
+    optimal: dict[str, Any] | None
+    random: dict[str, Any] | None
+    extras: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form, in summary.json's key order (the evaluation as a plain dict)."""
+        evaluation = self.eval.to_dict() if hasattr(self.eval, "to_dict") else self.eval
+        names = ("env", "algo", "seeds", "episodes", "grid_points", "env_steps", "compile_seconds", "train_seconds",
+                 "steps_per_second", "wall_seconds", "stopped_early", "run_dir")
+        return {**{name: getattr(self, name) for name in names}, "eval": evaluation, **self.extras,
+                "optimal": self.optimal, "random": self.random}
+
+
+def run_summary(result, run_dir: Path, evaluation, wall_seconds: float,
+                extras: dict[str, Any] | None = None) -> RunSummary:
+    """The summary of a finished training `result` evaluated as `evaluation`; `wall_seconds` the
+    whole job took; `extras` go beside the kind's own."""
+    from qlearn.training.kinds import kind_of
+
+    config = result.config
+    optimum = evaluation["optimal"]
+    return RunSummary(
+        env=config.env, algo=config.algo, seeds=config.seeds, episodes=config.episodes,
+        grid_points=len(result.points), env_steps=result.env_steps, compile_seconds=result.compile_seconds,
+        train_seconds=result.train_seconds, steps_per_second=result.env_steps / max(result.train_seconds, 1e-9),
+        wall_seconds=wall_seconds, stopped_early=result.stopped_early, run_dir=str(run_dir),
+        eval=evaluation, random=evaluation["random"],
+        optimal=None if optimum is None else {name: optimum[name] for name in
+                                              ("mean_return", "mean_length", "horizon_optimum")},
+        extras={**kind_of(config).summary_extras(config, result), **(extras or {})})
+
+
+@dataclasses.dataclass
+class Run:
+    """A finished run: its folder, summary and training result.
+
+    Attributes:
+        path: the run folder (run.json, metrics.csv, summary.json, the agent's files).
+        summary: the `RunSummary` (`summary.to_dict()` is summary.json).
+        result: the `TrainResult` (lanes, chunk log, timings).
+    """
+
+    path: Path
+    summary: RunSummary
+    result: Any
+
+    def evaluate(self, episodes: int = 1000, seed: int = 0):
+        """A fresh greedy evaluation of the trained lanes (`qlearn.evaluation.evaluate`)."""
+        from qlearn.evaluation import evaluate
+
+        return evaluate(self.result, episodes=episodes, seed=seed)
+
+
+def progress_bar(config: TrainConfig, enabled: bool):
+    """(a rich progress bar on stderr, its on_chunk update), or (None, None): episodes, or env steps
+    under a step budget, with the latest greedy evaluation of deep agents."""
+    if not enabled:
+        return None, None
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    by_steps = config.steps is not None
+    unit = "steps" if by_steps else "episodes"
+    progress = Progress(TextColumn("[bold]training"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} " + unit),
+                        TextColumn("{task.fields[note]}"), TimeElapsedColumn(), console=Console(stderr=True),
+                        transient=True)
+    task = progress.add_task("train", total=config.steps if by_steps else config.episodes, note="")
+
+    def update(result):
+        last = result.chunk_log[-1]
+        note = f"eps {last['epsilon']:.3f}" if "epsilon" in last else ""
+        if "max_abs_dq" in last:
+            note += f" |dQ| {last['max_abs_dq']:.3g}"
+        if result.eval_log:
+            returns = result.eval_log[-1]["mean_return"]
+            note += f" greedy return {min(returns):.1f}..{max(returns):.1f}"
+        done = int(np.min(np.asarray(result.lanes.agent.step))) if by_steps else int(last["episodes_done_min"])
+        progress.update(task, completed=done, note=note)
+    return progress, update
+
+
+def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str, Any]) -> TrainConfig:
+    """The config a resumed run carries on with: the one saved in its run.json."""
+    from qlearn import runs
+
+    if overrides:
+        raise QlearnError(f"resume carries on the config saved in {resume}; drop {', '.join(sorted(overrides))}.")
+    return config if config is not None else TrainConfig.from_dict(runs.read_record(resume)["config"])
+
+
+class _CtrlC:
+    """SIGINT while training: the first asks to stop after the running chunk, a second stops now.
+
+    A KeyboardInterrupt raised at a random point can be swallowed (JAX's GC callbacks ignore it),
+    hence the flag the chunk callback reads. Only the main thread can take signals; elsewhere
+    this does nothing.
+    """
+
+    def __init__(self):
+        self.interrupted, self.previous = False, None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.interrupted:
+            raise KeyboardInterrupt
+        self.interrupted = True
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
+
+
+def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str | None = None,
+        progress: bool = True, overwrite: bool = False, on_chunk: Callable | None = None, **overrides) -> Run:
+    """Train `config` (with `overrides`, as for `qlearn.train`) into a run folder and evaluate it.
+
+    Args:
+        config: a `TrainConfig`; keyword `overrides` replace its fields (DQNConfig fields too).
+        out: the run folder (default: a new `runs/<env>-<algo>-<time>`); an existing non-empty one
+            is refused unless `overwrite`.
+        resume: a run folder to carry on from its last checkpoint (with the config it saved).
+        track: "tensorboard" or "mlflow": log every chunk and the summary (`qlearn.trackers`).
+        progress: show a progress bar on stderr.
+        on_chunk: also called after each chunk as `on_chunk(result)`; True stops training (the
+            run is then evaluated and saved as it stands).
+
+    Returns:
+        a `Run` (its folder, summary and result).
+
+    Raises:
+        RunInterrupted: on Ctrl-C, once every finished chunk is saved (its `run_dir` resumes).
+    """
+    from qlearn import runs, trackers
+    from qlearn.evaluation import evaluate
+    from qlearn.training.build import prepare, resolve_config
+    from qlearn.training.driver import train
+
+    started = time.perf_counter()
+    trackers.check(track)
+    if resume is not None:
+        resume = Path(resume)
+        config = _resume_config(resume, config, overrides)
+    else:
+        config = resolve_config(config, None, overrides)
+    env, points, agents = prepare(config)
+    lanes, chunk_log = None, None
+    if resume is not None:
+        record = runs.read_record(resume)
+        if record.get("status") == "finished":
+            raise QlearnError(f"{resume} has already finished; train a new run instead of --resume.")
+        if getattr(env, "is_host", False):
+            raise QlearnError(f"{resume} trained on {config.env} through Gymnasium, whose env state qlearn cannot "
+                              "checkpoint; only runs on native envs resume. Train it again.")
+        if not (resume / "checkpoint.npz").is_file():
+            raise QlearnError(f"{resume} has no checkpoint.npz to resume from; start the run again.")
+        lanes = runs.load_checkpoint(resume, config, env, agents)
+        chunk_log = record.get("chunks", [])
+        run_dir = resume
+    else:
+        run_dir = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config), overwrite)
+    bar, update = progress_bar(config, progress)
+    checkpointer = runs.Checkpointer(run_dir, every_seconds=CHECKPOINT_SECONDS, progress=update)
+    tracker = trackers.make_tracker(track, run_dir, config.to_dict())
+    chunk_callback = trackers.compose(checkpointer, tracker, on_chunk)
+    latest = {}
+    ctrl_c = _CtrlC()
+
+    def after_chunk(result) -> bool:
+        latest["result"] = result
+        if ctrl_c.interrupted:
+            raise KeyboardInterrupt
+        return chunk_callback(result)
+
+    try:  # Ctrl-C at any point, evaluation included, keeps every finished chunk
+        with ctrl_c:
+            if bar:
+                bar.start()
+            try:
+                result = train(config, env=env, resume=lanes, chunk_log=chunk_log, on_chunk=after_chunk)
+            finally:
+                if bar:
+                    bar.stop()
+        if ctrl_c.interrupted:
+            raise KeyboardInterrupt
+        evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
+        summary = run_summary(result, run_dir, evaluation, time.perf_counter() - started)
+        runs.save_result(result, run_dir, summary.to_dict())
+    except KeyboardInterrupt:
+        if "result" in latest:
+            runs.save_checkpoint(latest["result"], run_dir)
+        raise RunInterrupted(run_dir, config.env) from None
+    if tracker is not None:
+        tracker.log_summary(summary.to_dict(), step=int(result.episodes_done.min()))
+        tracker.close()
+    return Run(path=run_dir, summary=summary, result=result)

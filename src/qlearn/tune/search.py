@@ -1,0 +1,134 @@
+"""`tune`: check the search, pick the backend, rank the trials and write tune.json."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from qlearn.errors import QlearnError
+from qlearn.training.config import GRID_PARAMS, TrainConfig, validate
+from qlearn.tune.space import Range, grid_points, random_points, validate_space
+from qlearn.tune.trials import METRICS, TuneResult, rank
+from qlearn.tune.vmap import enable_compile_cache, run_points
+
+
+BACKENDS = ("vmap", "optuna", "ray")
+
+
+def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | None = None, *, seeds: int = 8,
+         episodes: int = 3000, metric: str = "return", search: str = "grid", n_trials: int | None = None,
+         backend: str = "vmap", out: Path | str | None = None, overwrite: bool = False, seed: int = 0,
+         eval_episodes: int = 100, address: str | None = None, trials_per_task: int | None = None,
+         on_chunk: Callable | None = None, save: bool = True, track: str | None = None, **fixed) -> TuneResult:
+    """Search hyperparameters of `algo` on `env`, scoring every config over `seeds` seeds.
+
+    Args:
+        env, algo: as for `qlearn.train`.
+        grid: the search space {name: list of values | Range | "low:high[:log]"} over GRID_PARAMS.
+        seeds: seeds per config; episodes: training episodes per seed.
+        metric: "return" (exact expected return where the env has one), "success" or "length"
+            (lower is better) of the greedy policy, per seed.
+        search: "grid" (every combination) or "random" (`n_trials` draws); backend "vmap" trains
+            them all as one program, "optuna" runs TPE with median pruning (one program per
+            trial over its seeds), "ray" spreads batches of vmapped trials over a Ray cluster.
+        out: the tuning folder (tune.json and a run folder per trial); None: a new one under runs/.
+        eval_episodes: greedy evaluation episodes per seed (success and length; the return is
+            exact on tabular envs).
+        address: the Ray cluster to join ("auto", "ray://host:10001"); None starts a local Ray.
+        trials_per_task: configs vmapped together in one Ray task (default: spread evenly over
+            the cluster's CPUs).
+        on_chunk: extra callback after each training chunk (`on_chunk(result)`).
+        save: write run folders (False keeps everything in memory).
+        track: "tensorboard" or "mlflow": log the training chunks, every trial's IQM (step = trial
+            number) and the winner to a tracker run in `out` (see `qlearn.trackers`).
+        fixed: other TrainConfig fields (epsilon=0.1, epsilon_decay=..., env_kwargs=...).
+
+    Returns:
+        a `TuneResult` (trials ranked best first, `best`, `wall_seconds`).
+    """
+    started = time.perf_counter()
+    if metric not in METRICS:
+        raise QlearnError(f"Unknown metric {metric!r}; choose one of {', '.join(METRICS)}.")
+    if backend not in BACKENDS:
+        raise QlearnError(f"Unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}.")
+    if search not in ("grid", "random"):
+        raise QlearnError(f"Unknown search {search!r}; choose grid or random.")
+    space = validate_space(grid or {})
+    tuned_fixed = sorted(set(space) & set(fixed))
+    if tuned_fixed:
+        raise QlearnError(f"{tuned_fixed[0]} is both searched and fixed; give it in the grid only.")
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(fixed) - known)
+    if unknown:
+        raise QlearnError(f"Unknown setting {unknown[0]!r}; tunable hyperparameters are {', '.join(GRID_PARAMS)}.")
+    if n_trials is not None and (not isinstance(n_trials, int) or n_trials < 1):
+        raise QlearnError(f"n_trials must be a whole number >= 1, got {n_trials!r}.")
+    config = TrainConfig(env=env, algo=algo, seeds=seeds, episodes=episodes, seed=seed,
+                         eval_episodes=eval_episodes, **fixed)
+    validate(config)
+    if backend != "vmap":  # a missing extra is reported before anything is written
+        from qlearn.tune.backends import require
+
+        require(*{"optuna": ("optuna", "Optuna", "tune"), "ray": ("ray", "Ray", "ray")}[backend])
+    if track is not None:
+        from qlearn.trackers import check
+
+        check(track)
+    points = None
+    if backend != "optuna":
+        points = grid_points(space) if search == "grid" else random_points(space, n_trials or 20, seed)
+        if search == "grid" and n_trials is not None:
+            points = points[:n_trials]
+    root = None
+    if save:
+        from qlearn import runs
+
+        root = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}"),
+                                    overwrite)
+    enable_compile_cache(None if root is None else root / ".compile-cache")
+    tracker = None
+    if track is not None:
+        from qlearn.trackers import compose, make_tracker
+
+        if root is None:
+            raise QlearnError("Tracking needs a tuning folder; leave save=True.")
+        tracker = make_tracker(track, root, {**config.to_dict(), "backend": backend, "metric": metric,
+                                             "space": str(space)}, experiment=f"tune-{env}")
+        on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
+
+    if backend == "optuna":
+        from qlearn.tune.backends import run_optuna
+
+        trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
+    else:
+        if backend == "ray":
+            from qlearn.tune.backends import run_ray
+
+            trials, info = run_ray(config, points, metric, eval_episodes, root, address, trials_per_task)
+        else:
+            trials, info = run_points(config, points, metric, eval_episodes, root, on_chunk=on_chunk), {}
+    ranked = rank(trials, metric)
+    if not ranked or ranked[0].state != "complete":
+        raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
+    result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
+                        out=None if root is None else str(root), wall_seconds=time.perf_counter() - started,
+                        info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
+                              "search": "tpe" if backend == "optuna" else search,
+                              "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
+                              **info})
+    if root is not None:
+        from qlearn.runs import write_json
+
+        write_json(root / "tune.json", {"kind": "qlearn-tune", **result.to_dict()})
+    if tracker is not None:
+        for trial in ranked:
+            if trial.state == "complete":
+                tracker.log({"trial/iqm": trial.iqm, "trial/ci_low": trial.ci[0], "trial/ci_high": trial.ci[1]},
+                            trial.number)
+        tracker.log_summary({"best": {"iqm": result.best.iqm, "ci_low": result.best.ci[0],
+                                      "ci_high": result.best.ci[1], "number": result.best.number,
+                                      **result.best.params}, "wall_seconds": result.wall_seconds})
+        tracker.close()
+    return result

@@ -1,0 +1,138 @@
+"""The vmap backend: every config x seed as one `train` call, each config sliced out as a trial and
+saved as an ordinary run folder."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import numpy as np
+
+from qlearn.training.config import GRID_PARAMS, TrainConfig
+from qlearn.training.driver import train
+from qlearn.training.lanes import recent_mean_return
+from qlearn.training.result import TrainResult
+from qlearn.tune.trials import Trial, score_trial
+
+
+# -- slicing a grid's result into trials -----------------------------------------------------------
+def trial_result(result: TrainResult, point: int) -> TrainResult:
+    """The lanes of grid point `point` as a TrainResult of its own (a one-point config)."""
+    seeds = result.config.seeds
+    lanes = slice(point * seeds, (point + 1) * seeds)
+    values = result.points[point]
+    chunk_log = []
+    for entry in result.chunk_log:
+        entry = dict(entry)
+        if "max_abs_dq_per_lane" in entry:
+            entry["max_abs_dq_per_lane"] = entry["max_abs_dq_per_lane"][lanes]
+            entry["max_abs_dq"] = float(max(entry["max_abs_dq_per_lane"]))
+        chunk_log.append(entry)
+    return TrainResult(config=dataclasses.replace(result.config, **values), points=[values], env=result.env,
+                       agents=[result.agents[point]], lanes=jax.tree.map(lambda x: x[lanes], result.lanes),
+                       chunk_log=chunk_log, compile_seconds=result.compile_seconds,
+                       train_seconds=result.train_seconds, stopped_early=result.stopped_early)
+
+
+def evaluate_points(result: TrainResult, episodes: int, seed: int) -> list[dict[str, Any]]:
+    """One evaluation report per grid point, from one compiled rollout over all lanes."""
+    from qlearn.evaluation import evaluate_states, rollouts_per_lane, summarize
+
+    seeds, env = result.config.seeds, result.env
+    if getattr(env, "is_host", False):  # Gymnasium envs: the host path, one trial at a time
+        from qlearn.evaluation import evaluate
+
+        return [evaluate(trial_result(result, p), episodes, seed) for p in range(len(result.points))]
+    last = result.chunk_log[-1] if result.chunk_log else {}
+    base = evaluate_states(env, result.agent, result.agent_states, episodes=0, seed=seed,
+                           max_abs_dq=last.get("max_abs_dq_per_lane"))
+    rollouts = None
+    if episodes > 0:
+        eval_key = jax.random.split(jax.random.key(seed))[0]
+        rollouts = rollouts_per_lane(env, result.agent, result.agent_states, env.default_params, eval_key, episodes)
+    reports = []
+    for p in range(len(result.points)):
+        lanes = slice(p * seeds, (p + 1) * seeds)
+        report = {key: (value[lanes] if key.startswith("per_seed_") and value is not None else value)
+                  for key, value in base.items()}
+        report["episodes"] = episodes
+        if rollouts is not None:
+            report.update(summarize({name: values[lanes] for name, values in rollouts.items()}))
+        exact = report.get("per_seed_exact_mean_return")
+        if exact is not None:
+            report["exact_mean_return"] = float(np.mean(exact))
+            if report.get("optimal"):
+                report["gap_to_optimum"] = float(report["optimal"]["horizon_optimum"] - np.mean(exact))
+        if report.get("per_seed_max_abs_dq") is not None:
+            report["max_abs_dq"] = float(np.max(report["per_seed_max_abs_dq"]))
+        measured = report.get("exact_mean_return", None) if exact is not None else report.get("mean_return")
+        threshold = report.get("reward_threshold")
+        report["threshold_met"] = None if threshold is None or measured is None else bool(measured >= threshold)
+        reports.append(report)
+    return reports
+
+
+def trial_summary(result: TrainResult, evaluation, run_dir: Path, trial: Trial, shared_by: int,
+                  metric: str) -> dict[str, Any]:
+    """summary.json of one trial's run folder: the summary `qlearn train` writes (its timings those
+    of the whole program the trial shared), plus `tune`."""
+    from qlearn.training.runner import run_summary
+
+    tuned = {"trial": trial.number, "params": trial.params, "metric": metric, "iqm": trial.iqm,
+             "ci": list(trial.ci), "exact": trial.exact, "trials_in_program": shared_by}
+    return run_summary(result, run_dir, evaluation, result.compile_seconds + result.train_seconds,
+                       extras={"tune": tuned}).to_dict()
+
+
+def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: Path, shared_by: int, metric: str) -> None:
+    """Write the trial's run folder `root/trial-NNN` and set `trial.run_dir`."""
+    from qlearn import runs
+
+    run_dir = runs.prepare_run_dir(root / f"trial-{trial.number:03d}", overwrite=True)
+    trial.run_dir = str(run_dir)
+    runs.save_result(result, run_dir, trial_summary(result, evaluation, run_dir, trial, shared_by, metric))
+
+
+# -- the vmap backend ------------------------------------------------------------------------------
+def run_points(config: TrainConfig, points: list[dict[str, float]], metric: str, eval_episodes: int,
+               root: Path | None, first_number: int = 0, on_chunk: Callable | None = None) -> list[Trial]:
+    """Train `points` x seeds in one program, score, and save each trial (when `root`)."""
+    results = train_points(config, points, on_chunk=on_chunk)
+    evaluations = evaluate_points(results, eval_episodes, seed=config.seed + 1)
+    trials = []
+    for p, (point, evaluation) in enumerate(zip(points, evaluations)):
+        trial = score_trial(first_number + p, point, evaluation, metric)
+        if root is not None:
+            save_trial(trial_result(results, p), evaluation, trial, root, len(points), metric)
+        trials.append(trial)
+    return trials
+
+
+def train_points(config: TrainConfig, points: list[dict[str, float]], on_chunk: Callable | None = None) -> TrainResult:
+    """One `train` call over exactly these configs (a grid's product, or random samples)."""
+    base = {name: getattr(config, name) for name in GRID_PARAMS}
+    return train(config, points=[{**base, **point} for point in points], on_chunk=on_chunk)
+
+
+# -- the entry point -------------------------------------------------------------------------------
+def enable_compile_cache(path: Path | None) -> None:
+    """Keep compiled programs on disk, so trials of the same shape (Optuna, Ray) compile once.
+
+    A trial's hyperparameters are inputs of the compiled program, not constants, so every trial of
+    a search lowers to the same program; without the cache each would compile it again (~5-10 s
+    on Taxi). A cache directory the user set already is kept.
+    """
+    if path is None or jax.config.jax_compilation_cache_dir:
+        return
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def recent_return(result: TrainResult, lanes: slice | None = None) -> float:
+    """Mean over lanes of the mean return of their last 100 finished episodes (an intermediate value)."""
+    values = np.asarray(recent_mean_return(result.lanes))
+    values = values if lanes is None else values[lanes]
+    return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
