@@ -30,6 +30,7 @@ import qlearn  # noqa: F401  (before jax: splits lanes across CPU cores)
 import jax
 import numpy as np
 
+from qlearn.analysis.bandit_plots import plot_versus
 from qlearn.bandits import abtest
 
 RATES = [0.10, 0.11, 0.12, 0.09, 0.105]
@@ -82,7 +83,7 @@ def main() -> None:
     ab = result["ab_test"]
     print(f"The A/B test found a significant winner in {ab['winner_found_rate']:.0%} of runs; "
           f"{ab['test_impressions']:,} impressions went to testing.")
-    abtest.plot_versus(result, args.plot)
+    plot_versus(result, args.plot)
     print(f"Saved the regret curves to {args.plot}")
 
 

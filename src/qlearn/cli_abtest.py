@@ -186,7 +186,9 @@ def versus_command(
                            alpha=alpha, compare=compare, correction=fix)
     wall = time.perf_counter() - started
     if plot is not None:
-        abtest.plot_versus(result, plot)
+        from qlearn.analysis.bandit_plots import plot_versus
+
+        plot_versus(result, plot)
     if as_json:
         data = {k: v for k, v in result.items() if k != "curves"}
         return emit_json({**data, "wall_seconds": wall, "plot": None if plot is None else str(plot)})

@@ -1,7 +1,7 @@
 """Run folders shared by the analysis tests: trained once per session, in this process.
 
-They are written by `qlearn.cli.run_training`, the code path of `qlearn train`, so they are real
-run folders; training in-process saves a JAX start-up per run.
+They are written by `qlearn.run`, the code path of `qlearn train`, so they are real run folders;
+training in-process saves a JAX start-up per run.
 """
 
 from __future__ import annotations
@@ -30,15 +30,14 @@ def run_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def trained(run_root):
     """name -> run folder of each of RUNS (4 seeds each), trained on first use."""
-    from qlearn.cli import run_training
-    from qlearn.training import TrainConfig
+    from qlearn.training import TrainConfig, run
 
     cache: dict[str, Path] = {}
 
     def get(name: str) -> Path:
         if name not in cache:
             config = TrainConfig(seeds=4, eval_episodes=100, **RUNS[name])
-            run_training(config, run_root / name, False, 100, True)
+            run(config, out=run_root / name, progress=False)
             cache[name] = run_root / name
         return cache[name]
 

@@ -99,25 +99,12 @@ def learning_curves(paths, column: str = "return", window: int = 100, points: in
     return curves
 
 
-# -- grids: FrozenLake, CliffWalking, Taxi -------------------------------------------------------------
+# -- grids: envs with a grid_layout() (FrozenLake, CliffWalking, Taxi) -------------------------------------------------------------
 def grid_layout(env) -> dict[str, Any] | None:
-    """How an env's states lie on a grid: shape, the direction of each move action, tile letters."""
-    from qlearn.envs.cliff_walking import CliffWalking
-    from qlearn.envs.frozen_lake import FrozenLake
-    from qlearn.envs.taxi import Taxi
-
-    if isinstance(env, FrozenLake):
-        tiles = np.array([list(row) for row in env.desc])
-        return {"shape": tiles.shape, "moves": ("left", "down", "right", "up"), "tiles": tiles,
-                "blocked": set("HG"), "start": int(np.flatnonzero(tiles.ravel() == "S")[0])}
-    if isinstance(env, CliffWalking):
-        tiles = np.full((4, 12), " ")
-        tiles[3, 1:11], tiles[3, 0], tiles[3, 11] = "C", "S", "G"
-        return {"shape": (4, 12), "moves": ("up", "right", "down", "left"), "tiles": tiles,
-                "blocked": set("CG"), "start": 36}
-    if isinstance(env, Taxi):
-        return {"shape": (5, 5), "moves": ("down", "up", "right", "left", "P", "D"), "taxi": True}
-    return None
+    """How an env's states lie on a grid (the env's own `grid_layout()`: shape, the direction of
+    each move action, tile letters), or None for an env not drawn on a grid."""
+    layout = getattr(env, "grid_layout", None)
+    return None if layout is None else layout()
 
 
 def _require_layout(env) -> dict[str, Any]:

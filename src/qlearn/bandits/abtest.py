@@ -25,6 +25,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 import numpy as np
 from scipy import stats
 
+from qlearn.bandits.rates import check_rates
 from qlearn.errors import QlearnError
 
 CORRECTIONS = ("bonferroni", "sidak", None)
@@ -33,20 +34,6 @@ COMPARE = ("control", "best")
 
 
 # -- checks ---------------------------------------------------------------------------------------
-def check_rates(rates: Sequence[float], name: str = "click rates") -> np.ndarray:
-    """Rates as a float array, each in [0, 1], at least two of them."""
-    try:
-        values = np.asarray([float(r) for r in rates], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise QlearnError(f"The {name} {rates!r} are not numbers; give them like 0.10,0.11,0.12.") from None
-    if values.size < 2:
-        raise QlearnError(f"Give at least two {name} (an A/B test compares arms), got {values.size}.")
-    bad = [float(v) for v in values if not (0.0 <= v <= 1.0)]
-    if bad:
-        raise QlearnError(f"Click rates must lie in [0, 1]; {bad[0]:g} does not.")
-    return values
-
-
 def _check_probability(value: float, name: str) -> float:
     value = float(value)
     if not (0.0 < value < 1.0):
@@ -413,37 +400,3 @@ def versus(rates: Sequence[float], horizon: int, runs: int, strategies=("thompso
     return {"horizon": horizon, "runs": runs, "rates": rates_.tolist(), "oracle_clicks": float(horizon * rates_.max()),
             "plan": plan.to_dict() if isinstance(plan, Plan) else {"per_arm": int(plan)},
             "ab_test": ab_row, "strategies": rows, "curves": curves}
-
-
-def plot_versus(result: Mapping[str, Any], path=None, title: Optional[str] = None):
-    """Cumulative pseudo-regret (expected clicks lost) of the A/B test and each bandit, per impression.
-
-    result: the dict `versus` returns. Saves to `path` when given; returns the matplotlib figure.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(figsize=(7, 4.2))
-    for name, curve in result["curves"].items():
-        curve = np.asarray(curve)
-        stride = max(1, curve.size // 2000)
-        steps = np.arange(1, curve.size + 1)[::stride]
-        axes.plot(steps, curve[::stride], label=name, lw=2 if name == "A/B test" else 1.5,
-                  ls="--" if name == "A/B test" else "-")
-    tested = result["ab_test"].get("test_impressions")
-    if tested and tested < result["horizon"]:
-        axes.axvline(tested, color="grey", lw=0.8, ls=":")
-        axes.annotate(" A/B test ends", (tested, 0), color="grey", fontsize=8, va="bottom")
-    axes.set_xlabel("impressions")
-    axes.set_ylabel("clicks lost to the best ad (pseudo-regret)")
-    axes.set_title(title or f"A/B test vs bandits: {result['runs']} runs, click rates "
-                            f"{', '.join(f'{r:g}' for r in result['rates'])}", fontsize=9)
-    axes.legend()
-    axes.grid(alpha=0.3)
-    figure.tight_layout()
-    if path is not None:
-        figure.savefig(path, dpi=120)
-        plt.close(figure)
-    return figure

@@ -24,6 +24,7 @@ import numpy as np
 from flax import struct
 
 from qlearn.bandits import _sampling
+from qlearn.bandits.rates import check_rates
 from qlearn.errors import QlearnError
 
 KINDS = ("bernoulli", "gaussian", "poisson", "exponential", "table")
@@ -118,17 +119,6 @@ def _fixed(name, kind, means, **extra) -> Bandit:
     means = np.asarray(means, np.float32)
     state = ArmsState(means=jnp.asarray(means))
     return Bandit(name=name, n_arms=len(means), kind=kind, reset=lambda key: state, fixed_means=means, **extra)
-
-
-def check_rates(rates: Sequence[float]) -> np.ndarray:
-    """Click rates as an array, or a QlearnError naming the first one outside [0, 1]."""
-    rates = np.asarray(list(rates), np.float64)
-    if rates.ndim != 1 or len(rates) < 2:
-        raise QlearnError(f"a bandit needs at least 2 arms, got {len(rates)}.")
-    for rate in rates:
-        if not 0.0 <= rate <= 1.0:
-            raise QlearnError(f"click rate {rate:g} is outside [0, 1]; give probabilities such as 0.1,0.12.")
-    return rates
 
 
 def bernoulli(rates: Sequence[float]) -> Bandit:

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.bandits import strategies as strategies_lib
-from qlearn.bandits.arms import check_rates
+from qlearn.bandits.rates import check_rates
 from qlearn.bandits.strategies import Strategy
 from qlearn.errors import QlearnError
 

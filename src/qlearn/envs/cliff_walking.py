@@ -66,3 +66,10 @@ class CliffWalking(TabularEnv):
         kwargs = {} if max_steps is None else {"max_episode_steps": max_steps}
         spec = EnvSpec(env_id, 4, SHAPE[0] * SHAPE[1], max_steps=max_steps, kwargs=kwargs)
         super().__init__(spec, build_table(self.is_slippery))
+
+    def grid_layout(self) -> dict:
+        """How the states lie on the 4 x 12 grid, for plots (see `FrozenLake.grid_layout`)."""
+        tiles = np.full(SHAPE, " ")
+        tiles[3, 1:11], tiles[3, 0], tiles[3, 11] = "C", "S", "G"
+        return {"shape": SHAPE, "moves": ("up", "right", "down", "left"), "tiles": tiles,
+                "blocked": set("CG"), "start": 36}

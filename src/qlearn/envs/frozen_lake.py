@@ -217,3 +217,10 @@ class FrozenLake(TabularEnv):
         spec = EnvSpec(env_id, 4, board.size, max_steps=max_steps, reward_threshold=REWARD_THRESHOLDS[env_id], kwargs=kwargs)
         table = build_table(board, self.is_slippery, self.success_rate, self.reward_schedule)
         super().__init__(spec, table)
+
+    def grid_layout(self) -> dict:
+        """How the states lie on the map, for plots (`qlearn.analysis.plots`): the grid's shape,
+        the direction of each action, the tile letters, the tiles no arrow is drawn on, the start."""
+        tiles = np.array([list(row) for row in self.desc])
+        return {"shape": tiles.shape, "moves": ("left", "down", "right", "up"), "tiles": tiles,
+                "blocked": set("HG"), "start": int(np.flatnonzero(tiles.ravel() == "S")[0])}

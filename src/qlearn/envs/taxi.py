@@ -202,6 +202,11 @@ class Taxi(TabularEnv):
         super().__init__(spec, build_table(self.is_rainy, self.rainy_probability))
         self._action_masks = jnp.asarray(action_masks())
 
+    def grid_layout(self) -> dict:
+        """How the states lie on the 5 x 5 grid, for plots: the taxi's position is part of the state
+        (see `FrozenLake.grid_layout`; `taxi` marks the decoding plots do)."""
+        return {"shape": (5, 5), "moves": ("down", "up", "right", "left", "P", "D"), "taxi": True}
+
     @property
     def default_params(self) -> TaxiParams:
         """The table, the time limit and the fickle probability the env was made with."""

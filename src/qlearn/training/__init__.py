@@ -23,22 +23,24 @@ from __future__ import annotations
 
 import importlib
 
-# name -> the module of this package that defines it.
-_HOMES = {
-    "TrainConfig": "config", "GRID_PARAMS": "config", "METRIC_COLUMNS": "config", "BLOCK_STEPS": "config",
-    "validate": "config", "schedule_to_dict": "config", "schedule_from_dict": "config",
-    "make_env": "build", "unwrap": "build", "prepare": "build", "agent_for": "build",
-    "epsilon_schedule": "build", "resolve_config": "build",
-    "AgentKind": "kinds", "kind_of": "kinds",
-    "Lane": "lanes", "initial_lanes": "lanes", "initial_agent_states": "lanes", "recent_mean_return": "lanes",
-    "TrainResult": "result", "GreedyEvaluations": "greedy_evaluations",
-    "train": "driver", "run": "runner", "Run": "runner", "RunSummary": "runner",
+# module -> the names it defines (whole module names: the import-graph test reads them).
+_MODULES = {
+    "qlearn.training.config": ("TrainConfig", "GRID_PARAMS", "METRIC_COLUMNS", "BLOCK_STEPS", "validate",
+                               "schedule_to_dict", "schedule_from_dict"),
+    "qlearn.training.build": ("make_env", "unwrap", "prepare", "agent_for", "epsilon_schedule", "resolve_config"),
+    "qlearn.training.kinds": ("AgentKind", "kind_of"),
+    "qlearn.training.lanes": ("Lane", "initial_lanes", "initial_agent_states", "recent_mean_return"),
+    "qlearn.training.result": ("TrainResult",),
+    "qlearn.training.greedy_evaluations": ("GreedyEvaluations",),
+    "qlearn.training.driver": ("train",),
+    "qlearn.training.runner": ("run", "Run", "RunSummary"),
 }
+_HOMES = {name: module for module, names in _MODULES.items() for name in names}
 
 
 def __getattr__(name: str):
     if name in _HOMES:
-        return getattr(importlib.import_module(f"qlearn.training.{_HOMES[name]}"), name)
+        return getattr(importlib.import_module(_HOMES[name]), name)
     raise AttributeError(f"module 'qlearn.training' has no attribute {name!r}")
 
 

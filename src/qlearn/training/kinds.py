@@ -85,7 +85,8 @@ def _no_extras(config: TrainConfig, result) -> dict:
 
 
 def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
-    from qlearn.training import agent_files, tabular_loop
+    import qlearn.training.agent_files as agent_files
+    import qlearn.training.tabular_loop as tabular_loop
     from qlearn.training.host_loop import train_host
     from qlearn.training.lanes import target_return_reached
 
@@ -101,7 +102,8 @@ def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
 
 
 def _deep_kind() -> AgentKind:
-    from qlearn.training import agent_files, deep_loop
+    import qlearn.training.agent_files as agent_files
+    import qlearn.training.deep_loop as deep_loop
     from qlearn.training.greedy_evaluations import GreedyEvaluations
     from qlearn.training.host_deep_loop import train_host_deep
 

@@ -142,7 +142,7 @@ def progress_bar(config: TrainConfig, enabled: bool):
 
 def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str, Any]) -> TrainConfig:
     """The config a resumed run carries on with: the one saved in its run.json."""
-    from qlearn import runs
+    import qlearn.runs as runs
 
     if overrides:
         raise QlearnError(f"resume carries on the config saved in {resume}; drop {', '.join(sorted(overrides))}.")
@@ -196,7 +196,8 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
     Raises:
         RunInterrupted: on Ctrl-C, once every finished chunk is saved (its `run_dir` resumes).
     """
-    from qlearn import runs, trackers
+    import qlearn.runs as runs
+    import qlearn.trackers as trackers
     from qlearn.evaluation import evaluate
     from qlearn.training.build import prepare, resolve_config
     from qlearn.training.driver import train

@@ -83,7 +83,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
             points = points[:n_trials]
     root = None
     if save:
-        from qlearn import runs
+        import qlearn.runs as runs
 
         root = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}"),
                                     overwrite)

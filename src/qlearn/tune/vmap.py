@@ -88,7 +88,7 @@ def trial_summary(result: TrainResult, evaluation, run_dir: Path, trial: Trial, 
 
 def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: Path, shared_by: int, metric: str) -> None:
     """Write the trial's run folder `root/trial-NNN` and set `trial.run_dir`."""
-    from qlearn import runs
+    import qlearn.runs as runs
 
     run_dir = runs.prepare_run_dir(root / f"trial-{trial.number:03d}", overwrite=True)
     trial.run_dir = str(run_dir)
