@@ -12,7 +12,6 @@ import inspect
 from pathlib import Path
 from typing import Any, Optional
 
-import numpy as np
 import typer
 from rich.table import Table
 
