@@ -108,7 +108,6 @@ class DQNAgent:
     # -- the protocol the training loop and evaluation use ---------------------------------------
     name = property(lambda self: self.rule)
     needs_next_action = False
-    is_deep = True
 
     @property
     def noise_size(self) -> int:
