@@ -22,7 +22,7 @@ import pandas as pd
 
 from qlearn.bandits import arms, strategies
 from qlearn.bandits import simulate as sim
-from qlearn.cli_bandit import regret_plot
+from qlearn.cli.bandit import regret_plot
 
 RATES = {"ad_1": 0.10, "ad_2": 0.11, "ad_3": 0.12, "ad_4": 0.09, "ad_5": 0.105}
 

@@ -52,21 +52,45 @@ _compile_small_loops_natively()
 
 __version__ = "0.1.0"
 
-from qlearn.envs import make, to_gymnasium  # noqa: E402
-from qlearn.errors import QlearnError  # noqa: E402
-from qlearn.mdp import optimal  # noqa: E402
-from qlearn.runs import load  # noqa: E402
-from qlearn.training import TrainConfig, TrainResult, train  # noqa: E402
+# The public API, imported on first use (PEP 562) so that `import qlearn` and `qlearn --help`
+# start without JAX. Each name maps to the module that defines it.
+_PUBLIC = {
+    "make": "qlearn.envs",
+    "to_gymnasium": "qlearn.envs",
+    "QlearnError": "qlearn.errors",
+    "optimal": "qlearn.mdp",
+    "load": "qlearn.runs",
+    "TrainConfig": "qlearn.training",
+    "TrainResult": "qlearn.training",
+    "train": "qlearn.training",
+    "run": "qlearn.training",
+    "Run": "qlearn.training",
+}
+
+
+def __getattr__(name: str):
+    """`qlearn.train`, `qlearn.make`, ...: import the defining module the first time one is used."""
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'qlearn' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC})
 
 
 def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     """Greedy evaluation of a `TrainResult`, a loaded run or a run folder path (see `qlearn.evaluation`)."""
-    from qlearn.runs import evaluate_run
+    from qlearn.runs import evaluate_run, load
 
     if isinstance(run, (str, _os.PathLike)):
         run = load(run)
     return evaluate_run(run, episodes=episodes, seed=seed)
 
 
-__all__ = ["QlearnError", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "to_gymnasium",
-           "train"]
+__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",
+           "to_gymnasium", "train"]

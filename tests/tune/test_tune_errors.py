@@ -1,11 +1,9 @@
-"""Bad tuning input: one sentence, nothing trained, exit status 2 on the command line."""
+"""Bad tuning input: one sentence, nothing trained (the command line's: tests/cli/test_tune_cli.py)."""
 
 import sys
 
 import pytest
-from typer.testing import CliRunner
 
-from qlearn.cli import app
 from qlearn.errors import QlearnError
 from qlearn.tune import tune
 
@@ -53,14 +51,3 @@ def test_a_missing_tracker_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mlflow" else real(name, *a))
     with pytest.raises(QlearnError, match=r"MLflow is not installed; pip install 'qlearn\[track\]'\."):
         tune("Taxi-v4", "q-learning", {"alpha": [0.1]}, track="mlflow", out=tmp_path / "out")
-
-
-def test_cli_bad_grid_exits_2_with_one_sentence(tmp_path):
-    runner = CliRunner()
-    for args, words in [(["--grid", "alpha=0.1,7"], "alpha=7.0 is outside its allowed range [0, 1]"),
-                        (["--grid", "lambda=0.5"], "Unknown hyperparameter 'lambda'"),
-                        (["--grid", "alpha"], "is not NAME=VALUES"),
-                        (["--grid", "alpha=fast"], "neither a comma list of numbers")]:
-        result = runner.invoke(app, ["tune", "Taxi-v4", *args, "--out", str(tmp_path / "o")])
-        assert result.exit_code == 2, result.output
-        assert words in result.output and "Traceback" not in result.output

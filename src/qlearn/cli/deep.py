@@ -9,26 +9,15 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Optional
 
+from qlearn.cli import _api
 from qlearn.errors import QlearnError
 
 PANEL = "Deep Q-learning (--algo q-network / dqn)"
+WRAPPERS_PANEL = "Environment wrappers"
 # Defaults when neither the user nor a preset sets them.
 TABULAR_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
 DEEP_DEFAULTS = {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 100_000, "episodes": 100_000}
 Q_NETWORK_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
-
-
-def parse_hidden(text: Optional[str]) -> tuple[int, ...] | None:
-    """"64,64" -> (64, 64); None stays None."""
-    if text is None:
-        return None
-    try:
-        units = tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise QlearnError(f"--hidden {text!r} is not a comma-separated list of layer sizes; e.g. --hidden 64,64.") from None
-    if not units or min(units) < 1:
-        raise QlearnError(f"--hidden {text!r} needs at least one layer of at least 1 unit; e.g. --hidden 64,64.")
-    return units
 
 
 def parse_bins(text: Optional[str]) -> list[int] | None:
@@ -44,30 +33,35 @@ def parse_bins(text: Optional[str]) -> list[int] | None:
     return bins
 
 
+def wrappers_from_flags(discretize: Optional[str], discrete_actions: Optional[int]) -> list[dict[str, Any]]:
+    """TrainConfig.wrappers from --discretize and --discrete-actions, in that order."""
+    wrappers = []
+    if discretize is not None:
+        wrappers.append({"kind": "discretize", "bins": parse_bins(discretize)})
+    if discrete_actions is not None:
+        wrappers.append({"kind": "discrete_actions", "n": discrete_actions})
+    return wrappers
+
+
 def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[str, Any], preset: Optional[str]):
     """`config` with the deep agent's settings: preset (named, or the env's default when no DQN
     option is given), then the user's options on top.
 
     Args:
-        config: the TrainConfig built from the tabular flags (None where the user gave none).
-        options: DQNConfig fields from the flags (None where not given).
-        train_options: TrainConfig fields from the flags (None where not given).
+        config: the TrainConfig built from the flags the user gave.
+        options: DQNConfig fields the user gave.
+        train_options: TrainConfig fields the user gave.
         preset: the --preset name, or None.
     """
-    from qlearn.agents.dqn import DQNConfig, q_network_config
-    from qlearn.envs.registry import ALIASES
-    from qlearn.presets import DEFAULT_PRESETS, apply_preset
-
-    given = {k: v for k, v in options.items() if v is not None}
-    given_train = {k: v for k, v in train_options.items() if v is not None}
-    base = q_network_config() if algo == "q-network" else DQNConfig()
-    config = dataclasses.replace(config, dqn=dataclasses.replace(base, **given))
-    if preset is None and algo == "dqn" and not given:
-        preset = DEFAULT_PRESETS.get(ALIASES.get(config.env, config.env))
+    presets = _api.presets()
+    base = _api.q_network_config() if algo == "q-network" else _api.dqn_config_class()()
+    config = dataclasses.replace(config, dqn=dataclasses.replace(base, **options))
+    if preset is None and algo == "dqn" and not options:
+        preset = presets.DEFAULT_PRESETS.get(_api.ENV_ALIASES.get(config.env, config.env))
     if preset is not None:
-        config = apply_preset(config, preset, explicit=set(given) | set(given_train))
+        config = presets.apply_preset(config, preset, explicit=set(options) | set(train_options))
         defaults = {}
     else:
         defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else DEEP_DEFAULTS
-    fill = {k: v for k, v in defaults.items() if k not in given_train}
-    return dataclasses.replace(config, **fill, **given_train)
+    fill = {k: v for k, v in defaults.items() if k not in train_options}
+    return dataclasses.replace(config, **fill, **train_options)

@@ -13,11 +13,10 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from qlearn.cli_common import JSON_HELP, console, emit_json, friendly
+from qlearn.cli.common import APP_SETTINGS, JSON_HELP, console, emit_json, friendly
 from qlearn.errors import QlearnError
 
-abtest_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="rich",
-                         help="Plan and analyse a classic A/B/n test, and run it beside bandit strategies.")
+abtest_app = typer.Typer(**APP_SETTINGS, help="Plan and analyse a classic A/B/n test, and run it beside bandit strategies.")
 
 DEFAULT_OFFLINE = "thompson,epsilon-greedy:0.1,linucb:1.0"
 

@@ -11,7 +11,7 @@ import typer
 from typer.testing import CliRunner
 
 from qlearn.bandits import datasets
-from qlearn.cli_abtest import abtest_app, offline_command
+from qlearn.cli.abtest import abtest_app, offline_command
 
 import bandit_standins
 

@@ -4,9 +4,7 @@
         --horizon 100000 --runs 1000 [--seed S] [--plot FILE] [--json]
     qlearn bandit simulate --testbed sutton-barto --strategies epsilon-greedy:0.1,ucb:2,greedy
 
-`friendly` and `emit_json` here behave as in `qlearn.cli` (one sentence on stderr and exit 2 for
-bad input; JSON on stdout) and live here so this module and `qlearn.cli` need not import each
-other. Further bandit commands (abtest, offline) add themselves to `bandit_app` below.
+The A/B test and offline commands (`qlearn.cli.abtest`) are added to `bandit_app` below.
 """
 
 from __future__ import annotations
@@ -18,12 +16,12 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from qlearn.cli_common import JSON_HELP, console, emit_json, errors, friendly  # noqa: F401
+from qlearn.cli.abtest import abtest_app, offline_command
+from qlearn.cli.common import APP_SETTINGS, JSON_HELP, console, emit_json, errors, friendly
 from qlearn.errors import QlearnError
 
-bandit_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode="rich",
-                         help="Bandits for ad selection: simulate strategies against the best arm and the "
-                              "Lai-Robbins bound.")
+bandit_app = typer.Typer(**APP_SETTINGS, help="Bandits for ad selection: simulate strategies against the best "
+                                               "arm and the Lai-Robbins bound.")
 TESTBEDS = ("sutton-barto",)
 
 
@@ -163,7 +161,5 @@ def simulate_command(
 
 
 # -- A/B tests and offline evaluation ----------------------------------------------------------
-from qlearn.cli_abtest import abtest_app, offline_command  # noqa: E402
-
 bandit_app.add_typer(abtest_app, name="abtest", help="Plan and analyse A/B/n tests, and run them beside bandits.")
 bandit_app.command("offline")(offline_command)

@@ -1,0 +1,5 @@
+"""`python -m qlearn.cli ...` runs the `qlearn` command."""
+
+from qlearn.cli.app import main
+
+main()

@@ -1,0 +1,198 @@
+"""Everything the CLI takes from the rest of qlearn, in one place, imported only when asked for.
+
+The `qlearn` command must print help, list runs and refuse bad input without importing JAX, so no
+module of `qlearn.cli` imports the library at module level: they call the functions here. When a
+module moves (the training package, the jax-free configs), this file is the one to change.
+
+The "jax-free stand-ins" at the bottom repeat a few facts the library keeps in modules that import
+JAX today (the algo names, the env ids, reading a run record); `tests/cli/test_api_catalog.py`
+checks that they agree with the library, and they give way to the library's own once its config
+and run-record modules import no JAX.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+from pathlib import Path
+from typing import Any
+
+from qlearn.errors import QlearnError
+
+
+# -- the config dataclasses (read for the options of `train` and `tune`) -------------------------
+def train_config_class():
+    """`TrainConfig` (MERGE: `qlearn.training.config`, jax-free)."""
+    from qlearn.training import TrainConfig
+
+    return TrainConfig
+
+
+def dqn_config_class():
+    """`DQNConfig` (MERGE: `qlearn.agents.dqn_config`, jax-free)."""
+    from qlearn.agents.dqn import DQNConfig
+
+    return DQNConfig
+
+
+def grid_params() -> tuple[str, ...]:
+    """The TrainConfig fields a list turns into a grid axis (MERGE: `qlearn.training.config`)."""
+    from qlearn.training import GRID_PARAMS
+
+    return tuple(GRID_PARAMS)
+
+
+def q_network_config():
+    """The book's chapter 5 Q-network's `DQNConfig`."""
+    from qlearn.agents.dqn import q_network_config as build
+
+    return build()
+
+
+def presets():
+    """The presets module (jax-free): `PRESETS`, `DEFAULT_PRESETS`, `apply_preset`."""
+    from qlearn import presets as module
+
+    return module
+
+
+# -- the heavy library (imported when a command does its work) ----------------------------------
+def training():
+    """`prepare`, `train` (MERGE: `qlearn.run` replaces `cli.train.run_training`'s body)."""
+    import qlearn.training as module
+
+    return module
+
+
+def runs():
+    """The run folder module: `load`, `evaluate_run`, checkpoints, `save_result`."""
+    import qlearn.runs as module
+
+    return module
+
+
+def trackers():
+    import qlearn.trackers as module
+
+    return module
+
+
+def tune_module():
+    """`parse_grid`, `tune` (MERGE: the `qlearn.tune` package)."""
+    import qlearn.tune as module
+
+    return module
+
+
+def native_env_constructor(env_id: str):
+    """The constructor of a native env id (aliases resolved), or None for a Gymnasium-only id."""
+    from qlearn.envs import registry
+
+    native = registry.NATIVE.get(ENV_ALIASES.get(env_id, env_id))
+    return None if native is None else native.constructor
+
+
+def solve_optimal(env: str, gamma: float, **env_kwargs):
+    from qlearn.mdp import optimal
+
+    return optimal(env, gamma=gamma, **env_kwargs)
+
+
+def play(*args, **kwargs):
+    from qlearn.watch import play as play_run
+
+    return play_run(*args, **kwargs)
+
+
+# -- jax-free stand-ins (MERGE: the library's jax-free config and run-record modules) -----------
+# qlearn.agents.ALGOS / DEEP_ALGOS and training.validate's explorations and tie breaks.
+DEEP_ALGOS = ("q-network", "dqn")
+ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random", *DEEP_ALGOS)
+TUNABLE_ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q")
+EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
+TIE_BREAKS = ("random", "first")
+# qlearn.envs.registry: every native id is also a Gymnasium id; these older ids are qlearn's own.
+NATIVE_ENV_IDS = ("Taxi-v4", "FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalkingSlippery-v1",
+                  "CartPole-v1", "CartPole-v0", "MountainCar-v0", "Acrobot-v1", "Pendulum-v1")
+ENV_ALIASES = {"Taxi-v2": "Taxi-v4", "Taxi-v3": "Taxi-v4", "CliffWalking-v0": "CliffWalking-v1",
+               "FrozenLake-v0": "FrozenLake-v1", "FrozenLake8x8-v0": "FrozenLake8x8-v1"}
+
+
+def check_env_id(env_id: str) -> None:
+    """Refuse an id that is neither qlearn's nor registered with Gymnasium (registry.make's sentence)."""
+    if env_id in ENV_ALIASES or env_id in NATIVE_ENV_IDS:
+        return
+    import gymnasium  # its registry of ids imports no JAX
+
+    if env_id in gymnasium.registry:
+        return
+    candidates = list(dict.fromkeys([*NATIVE_ENV_IDS, *ENV_ALIASES, *gymnasium.registry.keys()]))
+    close = difflib.get_close_matches(env_id, candidates, n=5, cutoff=0.5)
+    hint = f"did you mean {', '.join(repr(c) for c in close)}?" if close else f"native ids are {', '.join(NATIVE_ENV_IDS)}."
+    raise QlearnError(f"{env_id!r} is neither a qlearn nor a Gymnasium env id; {hint}")
+
+
+def read_record(path: Path) -> dict[str, Any]:
+    """run.json of `path`, or a one-sentence error for a missing, corrupt or foreign folder (runs.read_record)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise QlearnError(f"{path} is not a folder; give the path of a run folder (see `qlearn runs`).")
+    record_path = path / "run.json"
+    if not record_path.is_file():
+        raise QlearnError(f"{path} is not a qlearn run folder (it has no run.json); see `qlearn runs` for runs.")
+    try:
+        record = json.loads(record_path.read_text())
+    except (OSError, ValueError) as error:
+        raise QlearnError(f"{record_path} is unreadable ({error}); the run folder is damaged.") from None
+    if not isinstance(record, dict) or record.get("kind") != "qlearn-run" or "config" not in record:
+        raise QlearnError(f"{record_path} is not a qlearn run record; was this folder written by qlearn?")
+    return record
+
+
+def list_runs(root: Path) -> list[dict[str, Any]]:
+    """One dict per run folder under `root`, newest first, skipping folders that are not runs (runs.list_runs)."""
+    root = Path(root)
+    rows = []
+    for path in sorted(root.glob("*/run.json")) if root.is_dir() else []:
+        try:
+            record = read_record(path.parent)
+        except QlearnError:
+            continue
+        summary = {}
+        if (path.parent / "summary.json").is_file():
+            try:
+                summary = json.loads((path.parent / "summary.json").read_text())
+            except ValueError:
+                summary = {}
+        config = record["config"]
+        rows.append({"run_dir": str(path.parent), "env": config.get("env"), "algo": config.get("algo"),
+                     "seeds": config.get("seeds"), "episodes": config.get("episodes"),
+                     "status": record.get("status"), "created": record.get("created"),
+                     "mean_return": summary.get("eval", {}).get("mean_return"),
+                     "modified": path.stat().st_mtime})
+    rows.sort(key=lambda r: r["modified"], reverse=True)
+    return rows
+
+
+def check_settings(values: dict[str, Any]) -> None:
+    """The checks of `training.validate` that need nothing built, with its sentences, so that a bad
+    --algo, --seeds or rate stops before JAX starts (MERGE: `validate(TrainConfig(**values))`).
+
+    Args:
+        values: TrainConfig fields as parsed from the flags (missing: not given).
+    """
+    if values.get("algo", "q-learning") not in ALGOS:
+        raise QlearnError(f"Unknown algo {values['algo']!r}; choose one of {', '.join(ALGOS)}.")
+    for name in ("episodes", "seeds", "eval_episodes", "chunk_steps", "solve_episodes"):
+        least = 0 if name == "eval_episodes" else 1
+        if values.get(name) is not None and values[name] < least:
+            raise QlearnError(f"{name} must be a whole number >= {least}, got {values[name]!r}.")
+    for name in ("alpha", "gamma", "epsilon", "epsilon_min"):
+        given = values.get(name)
+        for v in given if isinstance(given, list) else [given]:
+            if v is not None and not 0.0 <= v <= 1.0:
+                raise QlearnError(f"{name} must be between 0 and 1, got {v!r}.")
+    if values.get("exploration", EXPLORATIONS[0]) not in EXPLORATIONS:
+        raise QlearnError(f"Unknown exploration {values['exploration']!r}; choose epsilon-greedy, boltzmann or greedy.")
+    if values.get("tie_break", TIE_BREAKS[0]) not in TIE_BREAKS:
+        raise QlearnError(f"tie_break must be 'random' or 'first', got {values['tie_break']!r}.")
