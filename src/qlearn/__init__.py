@@ -4,6 +4,7 @@ JAX-compiled multi-seed training on environments that match Gymnasium step for s
 random baseline and the true optimum beside every result.
 """
 
+import importlib as _importlib
 import os as _os
 import sys as _sys
 
@@ -72,9 +73,7 @@ def __getattr__(name: str):
     """`qlearn.train`, `qlearn.make`, ...: import the defining module the first time one is used."""
     if name not in _PUBLIC:
         raise AttributeError(f"module 'qlearn' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    value = getattr(_importlib.import_module(_PUBLIC[name]), name)
     globals()[name] = value  # later look-ups skip this function
     return value
 
@@ -85,11 +84,10 @@ def __dir__() -> list[str]:
 
 def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     """Greedy evaluation of a `TrainResult`, a loaded run or a run folder path (see `qlearn.evaluation`)."""
-    from qlearn.runs import evaluate_run, load
-
+    runs = _importlib.import_module("qlearn.runs")  # through the table's mechanism: the facade imports nothing
     if isinstance(run, (str, _os.PathLike)):
-        run = load(run)
-    return evaluate_run(run, episodes=episodes, seed=seed)
+        run = runs.load(run)
+    return runs.evaluate_run(run, episodes=episodes, seed=seed)
 
 
 __all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",

@@ -12,7 +12,11 @@ from __future__ import annotations
 import typer
 from typer.core import TyperGroup
 
-from qlearn.cli import analysis, bandit, results, train, tune
+import qlearn.cli.analysis as analysis
+import qlearn.cli.bandit as bandit
+import qlearn.cli.results as results
+import qlearn.cli.train as train
+import qlearn.cli.tune as tune
 from qlearn.cli.common import APP_SETTINGS, console
 from qlearn.cli.lazy import LazyCommand
 

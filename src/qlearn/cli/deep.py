@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Optional
 
-from qlearn.cli import _api
+import qlearn.cli._api as _api
 from qlearn.errors import QlearnError
 
 PANEL = "Deep Q-learning (--algo q-network / dqn)"

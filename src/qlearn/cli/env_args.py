@@ -6,7 +6,7 @@ import ast
 import inspect
 from typing import Any
 
-from qlearn.cli import _api
+import qlearn.cli._api as _api
 from qlearn.errors import QlearnError
 
 MAP_EXAMPLE = "--env-arg desc=SFFF,FHFH,FFFH,HFFG"

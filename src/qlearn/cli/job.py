@@ -14,7 +14,7 @@ from typing import Any, Optional
 
 import typer
 
-from qlearn.cli import _api
+import qlearn.cli._api as _api
 from qlearn.cli.common import errors
 from qlearn.errors import QlearnError
 

@@ -13,7 +13,7 @@ from typing import Any, Optional
 
 import typer
 
-from qlearn.cli import _api
+import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
 from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
                              wrappers_from_flags)

@@ -13,7 +13,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from qlearn.cli import _api
+import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
