@@ -17,7 +17,7 @@ import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
-from qlearn.cli.train import DEEP_TRAIN_FIELDS, NOT_TRAIN_OPTIONS
+from qlearn.cli.train import DEEP_TRAIN_FIELDS, NOT_TRAIN_OPTIONS, given_values
 
 TUNE_HELP = "Search hyperparameters over many seeds; rank configs by IQM with 95% intervals; save every trial."
 FIXED_PANEL = "Fixed settings (a --grid axis searches one instead)"
@@ -91,7 +91,7 @@ def tune_command():
 
 def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], values: dict[str, Any]) -> None:
     """Search, print the ranked trials and the best config."""
-    given = {o.field: o.value(values[o.field]) for o in fixed if values.get(o.field) is not None}
+    given = given_values(fixed, values)
     _api.check_settings(given)
     _api.check_env_id(env)
     settings = {**TUNE_DEFAULTS, **given}
