@@ -4,6 +4,7 @@ JAX-compiled multi-seed training on environments that match Gymnasium step for s
 random baseline and the true optimum beside every result.
 """
 
+import importlib as _importlib
 import os as _os
 import sys as _sys
 
@@ -50,26 +51,43 @@ def _compile_small_loops_natively() -> None:
 _use_every_cpu_core()
 _compile_small_loops_natively()
 
-from qlearn.cache import configure as _configure_compilation_cache  # noqa: E402  (imports no JAX)
-
-_configure_compilation_cache()  # before JAX starts: compiled programs persist across runs
-
 __version__ = "0.1.0"
 
-from qlearn.envs import make, to_gymnasium  # noqa: E402
-from qlearn.errors import QlearnError  # noqa: E402
-from qlearn.mdp import optimal  # noqa: E402
-from qlearn.runs import load  # noqa: E402
-from qlearn.training import Run, TrainConfig, TrainResult, run, train  # noqa: E402
+# The public API, imported on first use (PEP 562) so that `import qlearn` and `qlearn --help`
+# start without JAX. Each name maps to the module that defines it.
+_PUBLIC = {
+    "make": "qlearn.envs",
+    "to_gymnasium": "qlearn.envs",
+    "QlearnError": "qlearn.errors",
+    "optimal": "qlearn.mdp",
+    "load": "qlearn.runs",
+    "TrainConfig": "qlearn.training",
+    "TrainResult": "qlearn.training",
+    "train": "qlearn.training",
+    "run": "qlearn.training",
+    "Run": "qlearn.training",
+}
+
+
+def __getattr__(name: str):
+    """`qlearn.train`, `qlearn.make`, ...: import the defining module the first time one is used."""
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'qlearn' has no attribute {name!r}")
+    value = getattr(_importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC})
 
 
 def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     """Greedy evaluation of a `TrainResult`, a loaded run or a run folder path (see `qlearn.evaluation`)."""
-    from qlearn.runs import evaluate_run
-
+    runs = _importlib.import_module("qlearn.runs")  # through the table's mechanism: the facade imports nothing
     if isinstance(run, (str, _os.PathLike)):
-        run = load(run)
-    return evaluate_run(run, episodes=episodes, seed=seed)
+        run = runs.load(run)
+    return runs.evaluate_run(run, episodes=episodes, seed=seed)
 
 
 __all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 import qlearn
 from qlearn import mdp
 from qlearn.cache import folder
-from qlearn.cli_cache import cache_app
+from qlearn.cli.cache import cache_app
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -156,9 +156,9 @@ def test_the_cache_folder_follows_the_environment(monkeypatch, tmp_path):
 
 
 def test_the_cache_commands_import_no_jax():
-    """`qlearn.cli_cache` and `qlearn.cache` alone (whatever `qlearn/__init__` imports) load no JAX."""
+    """`qlearn.cli.cache` and `qlearn.cache` alone (whatever `qlearn/__init__` imports) load no JAX."""
     code = ("import sys, types; package = types.ModuleType('qlearn'); package.__path__ = [sys.argv[1]]; "
-            "sys.modules['qlearn'] = package; import qlearn.cli_cache, qlearn.cache; "
+            "sys.modules['qlearn'] = package; import qlearn.cli.cache, qlearn.cache; "
             "heavy = ('jax', 'flax', 'optax', 'matplotlib', 'pandas', 'numpy'); "
             "print([m for m in heavy if m in sys.modules])")
     done = subprocess.run([sys.executable, "-c", code, str(ROOT / "src" / "qlearn")], capture_output=True,

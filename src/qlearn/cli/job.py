@@ -1,0 +1,32 @@
+"""One training job as `qlearn train` and `qlearn quickstart` run it: a call of `qlearn.run`
+(run folder, checkpoints, resume, Ctrl-C, trackers, evaluation, summary), whose interrupt error
+becomes today's sentence and exit status 130.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+import qlearn.cli._api as _api
+from qlearn.cli.common import errors
+from qlearn.errors import RunInterrupted
+
+
+def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: int, as_json: bool,
+                 resume: Optional[Path] = None, prefix: Optional[str] = None,
+                 track: Optional[str] = None) -> dict[str, Any]:
+    """Train (or resume) into a run folder through `qlearn.run`; the summary dict `--json` prints."""
+    config = dataclasses.replace(config, eval_episodes=eval_episodes)
+    if resume is None and out is None:
+        out = _api.runs().default_run_dir(config, prefix=prefix)
+    try:
+        run = _api.training().run(config, out=out, resume=resume, track=track, progress=not as_json,
+                                  overwrite=overwrite)
+    except RunInterrupted as interrupted:
+        errors.print(str(interrupted))
+        raise typer.Exit(130) from None
+    return run.summary.to_dict()
