@@ -51,7 +51,7 @@ def _compile_small_loops_natively() -> None:
 _use_every_cpu_core()
 _compile_small_loops_natively()
 
-__version__ = "0.1.0"
+from qlearn.version import __version__  # noqa: E402
 
 # The public API, imported on first use (PEP 562) so that `import qlearn` and `qlearn --help`
 # start without JAX. Each name maps to the module that defines it.

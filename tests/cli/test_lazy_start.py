@@ -17,7 +17,6 @@ from qlearn.cli.lazy import LazyCommand
 
 HEAVY = ("jax", "flax", "optax", "matplotlib", "pandas")
 ROOT = Path(__file__).resolve().parents[2]
-NEEDS_CONFIG = pytest.mark.xfail(reason="needs jax-free qlearn.training.config (H10a)", strict=False)
 
 
 def modules_after(args: list[str], tmp_path: Path) -> tuple[subprocess.CompletedProcess, set[str]]:
@@ -71,7 +70,6 @@ def test_command_help(path, tmp_path):
     assert "Usage" in done.stdout and heavy(modules) == []
 
 
-@NEEDS_CONFIG
 @pytest.mark.parametrize("path", [p for p, lazy in COMMANDS if lazy], ids=" ".join)
 def test_train_and_tune_help(path, tmp_path):
     done, modules = modules_after([*path, "--help"], tmp_path)
@@ -106,7 +104,6 @@ def test_bad_train_input_is_refused_before_any_work(args, words, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-@NEEDS_CONFIG
 @pytest.mark.parametrize("args, words", BAD_TRAIN.values(), ids=BAD_TRAIN)
 def test_bad_train_input_imports_no_jax(args, words, tmp_path):
     done, modules = modules_after(args, tmp_path)
