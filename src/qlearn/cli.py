@@ -533,6 +533,10 @@ from qlearn.cli_bandit import bandit_app  # noqa: E402  (its commands import the
 app.add_typer(bandit_app, name="bandit", help="Bandits for ad selection: simulate strategies, A/B tests, offline evaluation.")
 
 
+from qlearn.serve.cli import serve_app  # noqa: E402
+
+app.add_typer(serve_app, name="serve")
+
 from qlearn.cli_tune import register as _register_tune  # noqa: E402
 _register_tune(app)
 

@@ -1,0 +1,225 @@
+"""The HTTP shell of `qlearn serve`: a FastAPI app over the `Service`.
+
+FastAPI rather than bare Starlette: the API's request bodies are pydantic models, so the OpenAPI
+page at `/docs` is generated from the same types that check the requests, and a non-finite number
+(JSON's NaN or Infinity) is refused by the model. FastAPI runs on Starlette, so the bare endpoint
+of `benchmarks/serve_load.py` is measured on the very same stack.
+
+Every error is `{"error": "one sentence"}` with its status: 401 no or unknown key, 403 wrong role
+or another experiment's key, 404 unknown experiment or decision, 409 a conflict (a name taken, a
+different reward for a rewarded decision, a paused experiment), 413 a body over the limit, 422 a
+bad field, 429 the key's rate limit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Optional
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from qlearn.serve import operations
+from qlearn.serve.experiments import parse_config
+from qlearn.serve.keys import RateLimiter, Refused, authorize, bearer, key_hash
+from qlearn.serve.metrics import Metrics
+from qlearn.serve.service import Service
+
+MAX_BATCH = 1000
+DEFAULT_RATE_LIMIT = 1000.0  # requests a second per key, BanditDB's default
+DEFAULT_MAX_BODY = 1 << 20
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ExperimentBody(Strict):
+    """A new experiment; only name, arms and strategy are required."""
+
+    name: str = Field(examples=["homepage-ads"])
+    arms: list[str] = Field(examples=[["ad-a", "ad-b", "ad-c"]])
+    strategy: str = Field(examples=["thompson"], description="The simulator's spelling: thompson, ucb1, "
+                          "epsilon-greedy:0.1, ..., or the contextual linucb, linear-thompson.")
+    features: list[str] = Field(default=[], description="Context feature names (required by contextual strategies).")
+    reward_kind: str = Field(default="clicks", description="clicks (0 or 1) or number.")
+    reward_range: Optional[list[float]] = Field(default=None, description="[low, high] for reward_kind number.")
+    reward_wait_seconds: float = Field(default=3600.0, description="Later rewards are stored, not learned.")
+    default_reward: Optional[float] = Field(default=None, description="Learned when no reward came within the "
+                                            "wait (default 0 for clicks, none for numbers).")
+    burn_in: int = Field(default=0, description="Rewards learned before the strategy chooses (uniform until then).")
+    mode: str = Field(default="bandit", description="bandit, apprentice (always the baseline arm) or ab (equal split).")
+    baseline: Optional[str] = Field(default=None, description="The apprentice mode's arm (default: the first).")
+
+
+class DecisionBody(Strict):
+    context: Optional[dict[str, float]] = Field(default=None, description="Feature name to number.")
+    decision_id: Optional[str] = Field(default=None, min_length=1, max_length=200,
+                                       description="Your id; the same id again returns the same answer.")
+
+
+class BatchBody(Strict):
+    decisions: list[DecisionBody] = Field(min_length=1, max_length=MAX_BATCH)
+
+
+class RewardBody(Strict):
+    value: float
+
+
+class KeyBody(Strict):
+    role: str = Field(description="admin, writer or reader.")
+    experiment: Optional[str] = Field(default=None, description="Bind the key to this experiment only.")
+    rate_limit: Optional[float] = Field(default=None, description="Requests a second (default: the server's).")
+
+
+def _sentence(error: dict) -> str:
+    """One sentence for a pydantic error: where, and what is wrong."""
+    where = ".".join(str(part) for part in error.get("loc", ()) if part != "body") or "the body"
+    kind, message = error.get("type", ""), error.get("msg", "is invalid")
+    if kind == "json_invalid":
+        return "the body is not valid JSON; send an object such as {\"value\": 1}."
+    if kind == "missing":
+        return f"the field {where!r} is required."
+    if kind == "extra_forbidden":
+        return f"the field {where!r} is not known here."
+    if kind == "finite_number":
+        return f"{where} must be a finite number (NaN and Infinity are refused)."
+    return f"{where}: {message[0].lower() + message[1:]}."
+
+
+def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, max_body: int = DEFAULT_MAX_BODY,
+               sweep_seconds: float = 1.0) -> FastAPI:
+    """The app serving experiments from the database at `db` (an SQLite path or a postgresql:// URL)."""
+    service = Service(db, sweep_seconds=sweep_seconds)
+    limiter = RateLimiter(rate_limit)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        import asyncio
+
+        service.start(asyncio.get_running_loop())
+        try:
+            yield
+        finally:
+            service.stop()  # in-flight requests are answered first: uvicorn drains before this
+
+    app = FastAPI(title="qlearn serve", version="1", lifespan=lifespan,
+                  description="Live bandit decisions learned from rewards as they arrive.")
+    app.state.service = service
+    metrics = Metrics(service, max_body)
+
+    async def allowed(request: Request, needed: str, experiment: str | None = None, cost: int = 1):
+        hashed = key_hash(bearer(request.headers.get("authorization")))
+        info = await service.key_info(hashed)
+        authorize(info, needed, experiment if experiment is not None else getattr(info, "experiment", None))
+        limiter.take(hashed, info.rate_limit, cost)
+        return info
+
+    @app.exception_handler(Refused)
+    async def refused(request, error: Refused):
+        return JSONResponse({"error": str(error)}, error.status, headers=error.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request, error: RequestValidationError):
+        return JSONResponse({"error": _sentence(error.errors()[0])}, 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request, error: StarletteHTTPException):
+        message = {404: f"there is no endpoint {request.url.path}; see /docs.",
+                   405: f"{request.method} is not allowed on {request.url.path}; see /docs."}
+        return JSONResponse({"error": message.get(error.status_code, str(error.detail))}, error.status_code)
+
+    @app.get("/healthz", tags=["operations"])
+    async def healthz():
+        return {"status": "ok"}
+
+    @app.get("/metrics", tags=["operations"], response_class=PlainTextResponse)
+    async def prometheus():
+        return Response(metrics.text(), media_type="text/plain; version=0.0.4")
+
+    @app.post("/v1/experiments", status_code=201, tags=["experiments"])
+    async def create_experiment(body: ExperimentBody, request: Request):
+        await allowed(request, "admin", body.name)
+        given = body.model_dump(exclude_unset=True)
+        config = parse_config({k: v for k, v in given.items() if v is not None or k == "default_reward"})
+        return await service.submit("call", operations.create_experiment, config)
+
+    @app.get("/v1/experiments", tags=["experiments"])
+    async def list_experiments(request: Request):
+        info = await allowed(request, "reader")
+        return {"experiments": await service.submit("call", operations.list_experiments, info.experiment)}
+
+    @app.get("/v1/experiments/{name}", tags=["experiments"])
+    async def show_experiment(name: str, request: Request):
+        await allowed(request, "reader", name)
+        return await service.submit("call", operations.show_experiment, name)
+
+    for action in ("pause", "resume", "stop"):
+        def change(action=action):
+            async def endpoint(name: str, request: Request):
+                await allowed(request, "admin", name)
+                return await service.submit("call", operations.change_status, name, action)
+            endpoint.__name__ = f"{action}_experiment"
+            return endpoint
+        app.post(f"/v1/experiments/{{name}}/{action}", tags=["experiments"],
+                 summary=f"{action.capitalize()} an experiment")(change())
+
+    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"])
+    async def decide(name: str, body: DecisionBody, request: Request):
+        await allowed(request, "writer", name)
+        answers = await service.submit("decide", name, [(body.decision_id, body.context)])
+        return answers[0]
+
+    @app.post("/v1/experiments/{name}/decisions/batch", tags=["decisions"])
+    async def decide_batch(name: str, body: BatchBody, request: Request):
+        await allowed(request, "writer", name, cost=len(body.decisions))
+        requests = [(d.decision_id, d.context) for d in body.decisions]
+        return {"decisions": await service.submit("decide", name, requests)}
+
+    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"])
+    async def reward(decision_id: str, body: RewardBody, request: Request):
+        info = await allowed(request, "writer")  # the experiment's own check is the service's
+        return await service.submit("reward", info, decision_id, body.value)
+
+    @app.get("/v1/experiments/{name}/log", tags=["experiments"])
+    async def export_log(name: str, request: Request, format: str = "csv", rewarded: bool = False):
+        await allowed(request, "reader", name)
+        if format not in ("csv", "parquet"):
+            raise Refused(422, f"format {format!r} is not one of csv, parquet.")
+        columns, rows = await service.submit("call", operations.log_rows, name, rewarded)
+        if format == "csv":
+            return Response(operations.to_csv(columns, rows), media_type="text/csv")
+        try:
+            return Response(operations.to_parquet(columns, rows), media_type="application/vnd.apache.parquet")
+        except ImportError:
+            raise Refused(422, "format parquet needs pyarrow on the server; ask for format=csv.") from None
+
+    @app.post("/v1/keys", status_code=201, tags=["keys"])
+    async def create_key(body: KeyBody, request: Request):
+        await allowed(request, "admin", body.experiment)
+        return await service.submit("call", operations.create_key, body.role, body.experiment, body.rate_limit)
+
+    app.add_middleware(_Wrap, wrap=metrics.middleware)
+    return app
+
+
+class _Wrap:
+    """Adapts `Metrics.middleware` (a function of the inner app) to Starlette's middleware stack."""
+
+    def __init__(self, app, wrap):
+        self.asgi = wrap(app)
+
+    async def __call__(self, scope, receive, send):
+        await self.asgi(scope, receive, send)
+
+
+def app_from_env() -> FastAPI:
+    """The app `qlearn serve` starts in each uvicorn worker, configured by QLEARN_SERVE_* variables."""
+    return create_app(os.environ.get("QLEARN_SERVE_DB"),
+                      rate_limit=float(os.environ.get("QLEARN_SERVE_RATE_LIMIT", DEFAULT_RATE_LIMIT)),
+                      max_body=int(os.environ.get("QLEARN_SERVE_MAX_BODY", DEFAULT_MAX_BODY)),
+                      sweep_seconds=float(os.environ.get("QLEARN_SERVE_SWEEP_SECONDS", 1.0)))

@@ -1,0 +1,108 @@
+"""API keys: roles, hashing, who may do what, and a per-key rate limit.
+
+A key is 32 random bytes (`secrets.token_urlsafe`), shown once and stored only as its SHA-256.
+A slow password hash (bcrypt, scrypt) guards guessable human passwords; a 256-bit random key
+cannot be guessed, so one fast hash is enough and keeps the per-request check cheap.
+
+Roles nest: an admin may do everything, a writer decides, rewards and reads, a reader only
+reads statistics and logs. A key may be bound to one experiment; it then opens no other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import secrets
+import threading
+import time
+
+from qlearn.errors import QlearnError
+
+ROLES = ("reader", "writer", "admin")  # each includes the rights of those before it
+PREFIX = "qlk_"
+
+
+@dataclasses.dataclass(frozen=True)
+class KeyInfo:
+    """What a key may do: its role, the one experiment it is bound to (None: all) and its rate limit."""
+
+    role: str
+    experiment: str | None = None
+    rate_limit: float | None = None
+
+
+class Refused(QlearnError):
+    """A request the service refuses, with its HTTP status and one sentence."""
+
+    def __init__(self, status: int, message: str, headers: dict | None = None):
+        super().__init__(message)
+        self.status = status
+        self.headers = headers or {}
+
+
+def new_key() -> str:
+    """A fresh random API key."""
+    return PREFIX + secrets.token_urlsafe(32)
+
+
+def key_hash(key: str) -> str:
+    """The SHA-256 (hex) a key is stored and looked up as."""
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+def check_role(role: str) -> str:
+    if role not in ROLES:
+        raise QlearnError(f"role {role!r} is not one of admin, writer, reader.")
+    return role
+
+
+def bearer(header: str | None) -> str:
+    """The key in an `Authorization: Bearer KEY` header, or a 401."""
+    if not header:
+        raise Refused(401, "this endpoint needs an API key: send the header Authorization: Bearer KEY.",
+                      {"WWW-Authenticate": "Bearer"})
+    scheme, _, key = header.partition(" ")
+    if scheme.lower() != "bearer" or not key.strip():
+        raise Refused(401, "the Authorization header must read Bearer KEY.", {"WWW-Authenticate": "Bearer"})
+    return key.strip()
+
+
+def authorize(info: KeyInfo | None, needed: str, experiment: str | None = None) -> None:
+    """Raise 401 for an unknown key, 403 for a lower role or another experiment's key."""
+    if info is None:
+        raise Refused(401, "the API key is not known to this service; create one with qlearn serve keys create.",
+                      {"WWW-Authenticate": "Bearer"})
+    if ROLES.index(info.role) < ROLES.index(needed):
+        raise Refused(403, f"a {info.role} key cannot do this; it needs a {needed} key.")
+    if info.experiment is not None and experiment != info.experiment:
+        target = f"experiment {experiment!r}" if experiment else "every experiment"
+        raise Refused(403, f"this key is bound to experiment {info.experiment!r} and cannot touch {target}.")
+
+
+class RateLimiter:
+    """A token bucket per key: `rate` requests a second on average, bursts of up to one second's worth.
+
+    Per server process: with N processes a key may reach N times the rate.
+    """
+
+    def __init__(self, default_rate: float):
+        self.default_rate = default_rate
+        self._buckets: dict[str, list[float]] = {}
+        self._lock = threading.Lock()
+
+    def take(self, key_id: str, rate: float | None, cost: int = 1) -> None:
+        """Spend `cost` tokens of this key's bucket, or raise 429 with the seconds to wait."""
+        rate = self.default_rate if rate is None else rate
+        if rate <= 0:  # 0: unlimited
+            return
+        cost = min(cost, rate)  # a batch larger than one second's worth waits for a full bucket
+        now = time.monotonic()
+        with self._lock:
+            tokens, last = self._buckets.get(key_id, (rate, now))
+            tokens = min(rate, tokens + (now - last) * rate)
+            if tokens < cost:
+                self._buckets[key_id] = [tokens, now]
+                wait = (cost - tokens) / rate
+                raise Refused(429, f"this key's rate limit of {rate:g} requests a second is used up; retry in "
+                                   f"{wait:.2f} s.", {"Retry-After": str(max(1, round(wait)))})
+            self._buckets[key_id] = [tokens - cost, now]

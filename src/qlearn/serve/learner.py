@@ -1,0 +1,214 @@
+"""The served state of one experiment, advanced by the bandit floor's own functions.
+
+A `Learner` holds a strategy's state and answers two batched calls, each one compiled program:
+
+- `decide(contexts, policy)`: n arms drawn by the strategy's `select` from the current state (one
+  key each, `vmap`ped over the batch) and the [n, A] probabilities its `probs` gave every arm
+  (the propensities offline evaluation needs).
+- `learned(arms, rewards, contexts)`: the state after the strategy's `update` on each reward in
+  order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
+  rewards are committed.
+
+Batches are padded to a few fixed sizes, so a server compiles each program a handful of times,
+not once per batch size. One compiled call costs about 50-200 us of dispatch here; the service
+shares it among every request of a micro-batch.
+"""
+
+from __future__ import annotations
+
+import functools
+import secrets
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qlearn.serve.experiments import ExperimentConfig
+
+BUCKETS = (16, 1024)  # padded batch sizes; a contextual strategy's probs cost per row, so it adds 128
+CONTEXTUAL_BUCKETS = (16, 128, 1024)
+POLICIES = ("strategy", "uniform", "baseline")
+
+
+def bucket(n: int, contextual: bool = False) -> int:
+    """The smallest padded size holding n (n <= 1024)."""
+    return next(size for size in (CONTEXTUAL_BUCKETS if contextual else BUCKETS) if size >= n)
+
+
+def enable_compile_cache() -> None:
+    """Keep the compiled programs on disk ($QLEARN_SERVE_XLA_CACHE, default ~/.cache/qlearn/xla), so
+    a restarted server, or a second one, loads them instead of compiling again (seconds each for
+    Thompson sampling's exact Beta sampler). A cache directory the user set already is kept."""
+    import os
+    from pathlib import Path
+
+    if jax.config.jax_compilation_cache_dir:
+        return
+    path = Path(os.environ.get("QLEARN_SERVE_XLA_CACHE", Path.home() / ".cache" / "qlearn" / "xla"))
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+
+
+def strategy_of(spec: str, contextual: bool):
+    """The floor's strategy object for a spec."""
+    from qlearn.bandits import contextual as contextual_lib
+    from qlearn.bandits import strategies
+
+    return contextual_lib.parse(spec) if contextual else strategies.parse(spec)
+
+
+@functools.lru_cache(maxsize=None)
+def _programs(spec: str, contextual: bool):
+    """(select, probs, learn) compiled for one strategy spec; jax caches each padded shape.
+
+    select -> [n] arms, one key each; probs -> [n, A] for a contextual strategy, else [A] (the
+    same for every decision drawn from one state at one step).
+    """
+    strategy = strategy_of(spec, contextual)
+
+    def select(state, key, counter, t, contexts):
+        keys = jax.random.split(jax.random.fold_in(key, counter), contexts.shape[0])
+        if contextual:
+            return jax.vmap(strategy.select, (None, 0, 0, None))(state, contexts, keys, t)
+        return jax.vmap(strategy.select, (None, 0, None))(state, keys, t)
+
+    def probs(state, key, counter, t, contexts):
+        key = jax.random.fold_in(key, -counter)
+        if contextual:
+            keys = jax.random.split(key, contexts.shape[0])
+            return jax.vmap(strategy.probs, (None, 0, None, 0))(state, contexts, t, keys)
+        return strategy.probs(state, t, key)
+
+    def learn(state, arms, rewards, contexts, mask):
+        def one(state, item):
+            arm, reward, x, keep = item
+            new = strategy.update(state, x, arm, reward) if contextual else strategy.update(state, arm, reward)
+            return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, state), None
+
+        return jax.lax.scan(one, state, (arms, rewards, contexts, mask))[0]
+
+    return jax.jit(select), jax.jit(probs), jax.jit(learn)
+
+
+@functools.lru_cache(maxsize=None)
+def _uniform_program():
+    """decide of the floor's `random` strategy (the A/B split and the burn-in)."""
+    from qlearn.bandits import strategies
+
+    uniform = strategies.random()
+
+    def decide(state, key, counter, contexts):
+        keys = jax.random.split(jax.random.fold_in(key, counter), contexts.shape[0])
+        arms = jax.vmap(uniform.select, (None, 0, None))(state, keys, 0)
+        return arms, jnp.broadcast_to(uniform.probs(state, 0), (contexts.shape[0], state.counts.shape[-1]))
+
+    return jax.jit(decide)
+
+
+class Learner:
+    """One experiment's strategy state; `learned` counts the rewards folded into it."""
+
+    def __init__(self, config: ExperimentConfig, seed: int | None = None):
+        self.config = config
+        self.contextual = config.contextual
+        self.strategy = strategy_of(config.strategy, self.contextual)
+        # A contextual model reads the features and a constant 1 (its intercept), as offline evaluation does.
+        self.width = len(config.features) + 1 if self.contextual else 0
+        self.state = (self.strategy.init(config.n_arms, self.width) if self.contextual
+                      else self.strategy.init(config.n_arms))
+        self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
+        self.key = jax.random.key(secrets.randbits(63) if seed is None else seed)
+        self.calls = 0
+        self._probs, self._probs_stamp = None, None
+        self.learned = 0
+
+    def policy(self) -> str:
+        """Which policy serves now: the mode, then the burn-in."""
+        if self.config.mode == "apprentice":
+            return "baseline"
+        if self.config.mode == "ab" or self.learned < self.config.burn_in:
+            return "uniform"
+        return "strategy"
+
+    def _matrix(self, contexts, n: int, size: int) -> np.ndarray:
+        """[size, width] float32 contexts (with the intercept column), zero-padded past n."""
+        matrix = np.zeros((size, self.width), np.float32)
+        if self.width and n:
+            matrix[:n, :-1] = np.asarray(contexts, np.float32).reshape(n, -1)
+            matrix[:n, -1] = 1.0
+        return matrix
+
+    def decide(self, contexts, n: int) -> tuple[np.ndarray, np.ndarray, str]:
+        """n arms [n] int, the probabilities [n, A] the serving policy gave every arm, and the policy."""
+        policy = self.policy()
+        if policy == "baseline":
+            probs = np.zeros((n, self.config.n_arms))
+            probs[:, self.config.arm_index(self.config.baseline)] = 1.0
+            return np.full(n, self.config.arm_index(self.config.baseline)), probs, policy
+        arms, probs = [], []
+        for start in range(0, n, BUCKETS[-1]):
+            count = min(BUCKETS[-1], n - start)
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count, self.contextual))
+            self.calls += 1
+            if policy == "uniform":
+                chosen, p = _uniform_program()(self._arm_counts(), self.key, self.calls, matrix)
+            else:
+                chosen, p = self._strategy_decide(matrix, count)
+            arms.append(np.asarray(chosen)[:count])
+            probs.append(np.asarray(p, np.float64)[:count])
+        return np.concatenate(arms), np.concatenate(probs), policy
+
+    def _strategy_decide(self, matrix, count):
+        select, probs, _ = _programs(self.config.strategy, self.contextual)
+        chosen = select(self.state, self.key, self.calls, self.learned, matrix)
+        if self.contextual:
+            return chosen, probs(self.state, self.key, self.calls, self.learned, matrix)
+        # Without a context the probabilities depend on the state and t = rewards learned only, so
+        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch.
+        if self._probs_stamp != self.learned:
+            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix), np.float64)
+            self._probs_stamp = self.learned
+        return chosen, np.broadcast_to(self._probs, (count, self.config.n_arms))
+
+    def _arm_counts(self):
+        if self._uniform_state is None:
+            from qlearn.bandits import strategies
+
+            self._uniform_state = strategies.random().init(self.config.n_arms)
+        return self._uniform_state
+
+    def learned_state(self, arms, rewards, contexts):
+        """The state after updating on each (arm, reward[, context]) in order; not kept."""
+        state = self.state
+        learn = _programs(self.config.strategy, self.contextual)[2]
+        n = len(arms)
+        for start in range(0, n, BUCKETS[-1]):
+            count = min(BUCKETS[-1], n - start)
+            size = bucket(count, self.contextual)
+            padded_arms = np.zeros(size, np.int32)
+            padded_arms[:count] = arms[start:start + count]
+            padded_rewards = np.zeros(size, np.float32)
+            padded_rewards[:count] = rewards[start:start + count]
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, size)
+            state = learn(state, padded_arms, padded_rewards, matrix, np.arange(size) < count)
+        return state
+
+    def keep(self, state, count: int) -> None:
+        """Adopt a state that has learned `count` more rewards (after they are committed)."""
+        self.state = state
+        self.learned += count
+
+    def warm(self) -> None:
+        """Compile the smallest batch's programs now (a server does this before it listens)."""
+        policy_before = self.calls
+        self.decide(np.zeros((1, len(self.config.features))), 1)
+        self.learned_state(np.zeros(1, np.int32), np.zeros(1), np.zeros((1, len(self.config.features))))
+        self._probs_stamp, self.calls = None, policy_before + 1
+
+    def arm_counts(self) -> dict | None:
+        """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""
+        counts = getattr(self.state, "counts", None)
+        if counts is None or np.ndim(counts) != 1:
+            return None
+        return {"counts": np.asarray(counts, np.float64).tolist(), "sums": np.asarray(self.state.sums, np.float64).tolist()}

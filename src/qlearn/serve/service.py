@@ -1,0 +1,457 @@
+"""The service's core: one database thread that answers decisions and rewards in micro-batches.
+
+Requests put work on a queue and wait; the thread takes everything queued (up to `MAX_BATCH`),
+handles it in ONE transaction, commits, and only then answers every request of the batch. So one
+fsync and one compiled call serve the whole batch (group commit), and nothing is answered that
+is not on disk.
+
+The learned state of every experiment is a function of the database: the rewards learned, in the
+order of their `learn_seq`, folded through the strategy's `update`. Each experiment row counts its
+learned rewards (`learned`); a transaction that learns locks the row (PostgreSQL; SQLite has one
+writer anyway), numbers its rewards after the count and raises it, so the committed sequence has
+no gaps and every process replays the same one. Before deciding, a process catches up with the
+rewards other processes learned; on start it replays them all.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import logging
+import queue
+import threading
+import time
+import uuid
+
+import numpy as np
+
+from qlearn.serve import operations
+from qlearn.serve.database import Database, placeholders
+from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
+from qlearn.serve.keys import KeyInfo, Refused, authorize
+from qlearn.serve.learner import Learner
+from qlearn.serve.schema import migrate
+
+MAX_BATCH = 2048
+MIN_PROPENSITY = 5e-4  # a Monte Carlo probability of 0 for an arm that was drawn (half of 1 in 1,000 draws)
+log = logging.getLogger("qlearn.serve")
+
+
+@dataclasses.dataclass
+class Runtime:
+    """One experiment as this process serves it."""
+
+    id: int
+    config: ExperimentConfig
+    status: str
+    learner: Learner
+
+
+@dataclasses.dataclass
+class Work:
+    kind: str  # "decide", "reward" or "call"
+    payload: tuple
+    future: asyncio.Future | None = None
+    result: object = None
+
+
+class Service:
+    """Owns the database thread. `start()` migrates and replays; `stop()` drains and closes."""
+
+    def __init__(self, url: str | None, sweep_seconds: float = 1.0, key_cache_seconds: float = 10.0):
+        self.url = url
+        self.sweep_seconds = sweep_seconds
+        self.key_cache_seconds = key_cache_seconds
+        self.queue: queue.Queue = queue.Queue()
+        self.runtimes: dict[int, Runtime] = {}
+        self.by_name: dict[str, int] = {}
+        self.keys: dict[str, tuple[KeyInfo | None, float]] = {}
+        self.counts = {"decisions": {}, "rewards": {}}  # (experiment, arm) -> answered this process
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._failure: BaseException | None = None
+        self.db: Database | None = None
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def start(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        self.loop = loop
+        self._thread = threading.Thread(target=self._run, name="qlearn-serve-db", daemon=True)
+        self._thread.start()
+        self._ready.wait()
+        if self._failure is not None:
+            raise self._failure
+
+    def stop(self) -> None:
+        if self._thread is not None and self._thread.is_alive():
+            self.queue.put(None)
+            self._thread.join(timeout=30)
+
+    def _run(self) -> None:
+        try:
+            from qlearn.serve.learner import enable_compile_cache
+
+            enable_compile_cache()
+            self.db = Database(self.url)
+            migrate(self.db)
+            with self.db.transaction(write=False):
+                for runtime in self._refresh(None):
+                    if runtime.status == "active":
+                        runtime.learner.warm()
+        except BaseException as error:  # reported to start()
+            self._failure = error
+            self._ready.set()
+            return
+        self._ready.set()
+        last_sweep = time.time()
+        while True:
+            try:
+                first = self.queue.get(timeout=self.sweep_seconds)
+            except queue.Empty:
+                first = ()
+            if first is None:
+                break
+            items = [first] if first != () else []
+            while len(items) < MAX_BATCH:
+                try:
+                    item = self.queue.get_nowait()
+                except queue.Empty:
+                    break
+                if item is None:
+                    self.queue.put(None)  # stop after this batch
+                    break
+                items.append(item)
+            if items:
+                self._handle(items)
+            if time.time() - last_sweep >= self.sweep_seconds:
+                last_sweep = time.time()
+                self._guard(self._sweep)
+        self.db.close()
+
+    def _guard(self, action, *args):
+        try:
+            return action(*args)
+        except Exception:  # the next sweep retries; nothing was committed
+            log.exception("qlearn serve: %s failed", getattr(action, "__name__", "work"))
+
+    # -- submitting (event loop side) -------------------------------------------------------------
+    async def submit(self, kind: str, *payload):
+        future = asyncio.get_running_loop().create_future()
+        self.queue.put(Work(kind, payload, future))
+        return await future
+
+    async def key_info(self, key_hash: str) -> KeyInfo | None:
+        cached = self.keys.get(key_hash)
+        if cached is not None and cached[1] > time.monotonic():
+            return cached[0]
+        info = await self.submit("call", operations.find_key, key_hash)
+        self.keys[key_hash] = (info, time.monotonic() + self.key_cache_seconds)
+        return info
+
+    # -- the batch (database thread) --------------------------------------------------------------
+    def _handle(self, items: list[Work]) -> None:
+        batch = [w for w in items if w.kind in ("decide", "reward")]
+        calls = [w for w in items if w.kind == "call"]
+        if batch:
+            try:
+                kept = self._batch([w for w in batch if w.kind == "reward"], [w for w in batch if w.kind == "decide"])
+                for runtime, state, count in kept:
+                    runtime.learner.keep(state, count)
+            except Exception as error:
+                log.exception("qlearn serve: a batch failed and was rolled back")
+                for work in batch:
+                    work.result = Refused(503, f"the database refused the batch ({type(error).__name__}); retry.")
+        for work in calls:
+            try:
+                function, *args = work.payload
+                with self.db.transaction():
+                    work.result = function(self.db, self, *args)
+            except Exception as error:
+                work.result = error
+        self._answer(items)
+
+    def _answer(self, items: list[Work]) -> None:
+        def resolve():
+            for work in items:
+                if work.future is None or work.future.done():
+                    continue
+                if isinstance(work.result, BaseException):
+                    work.future.set_exception(work.result)
+                else:
+                    work.future.set_result(work.result)
+        if self.loop is not None:
+            self.loop.call_soon_threadsafe(resolve)
+
+    def _batch(self, rewards: list[Work], decisions: list[Work]):
+        """Rewards, then decisions, in one transaction; returns the states to keep after commit."""
+        kept = []
+        with self.db.transaction():
+            if rewards:
+                kept += self._rewards(rewards)
+            if decisions:
+                # The rewards above are not kept yet: the experiment rows already count them, so
+                # catching up on those experiments now would learn them twice.
+                self._decisions(decisions, learning={runtime.id for runtime, _, _ in kept})
+        return kept
+
+    # -- experiments and catching up --------------------------------------------------------------
+    def _refresh(self, ids=None, names=None, skip=frozenset()) -> list[Runtime]:
+        """Load new experiments, their status and any rewards other processes learned."""
+        if ids is None and names is None:
+            rows = self.db.query("SELECT id, name, config, status, learned FROM experiments")
+        elif ids is not None:
+            ids = sorted(set(ids))
+            rows = self.db.query(f"SELECT id, name, config, status, learned FROM experiments "
+                                 f"WHERE id IN ({placeholders(len(ids))})", ids) if ids else []
+        else:
+            names = sorted(set(names))
+            rows = self.db.query(f"SELECT id, name, config, status, learned FROM experiments "
+                                 f"WHERE name IN ({placeholders(len(names))})", names) if names else []
+        found = []
+        for experiment_id, name, config, status, learned in rows:
+            runtime = self.runtimes.get(experiment_id)
+            if runtime is None:
+                runtime = Runtime(experiment_id, ExperimentConfig.from_json(config), status,
+                                  Learner(ExperimentConfig.from_json(config)))
+                self.runtimes[experiment_id] = runtime
+                self.by_name[name] = experiment_id
+            runtime.status = status
+            if learned > runtime.learner.learned and experiment_id not in skip:
+                self._catch_up(runtime, learned)
+            found.append(runtime)
+        return found
+
+    def _catch_up(self, runtime: Runtime, learned: int) -> None:
+        rows = self.db.query(
+            "SELECT d.arm, r.value, d.context FROM rewards r JOIN decisions d ON d.decision_id = r.decision_id "
+            "WHERE r.experiment_id = ? AND r.learn_seq > ? AND r.learn_seq <= ? ORDER BY r.learn_seq",
+            (runtime.id, runtime.learner.learned, learned))
+        if len(rows) != learned - runtime.learner.learned:
+            raise RuntimeError(f"experiment {runtime.config.name}: {len(rows)} rewards found for "
+                               f"{learned - runtime.learner.learned} learned")
+        arms = np.array([r[0] for r in rows], np.int32)
+        values = np.array([r[1] for r in rows], np.float32)
+        contexts = _contexts(runtime, [r[2] for r in rows])
+        runtime.learner.keep(runtime.learner.learned_state(arms, values, contexts), len(rows))
+
+    # -- rewards ----------------------------------------------------------------------------------
+    def _rewards(self, works: list[Work]):
+        now = time.time()
+        ids = sorted({w.payload[1] for w in works})
+        decided = {row[0]: row for row in self.db.query(
+            f"SELECT decision_id, experiment_id, arm, time, context FROM decisions "
+            f"WHERE decision_id IN ({placeholders(len(ids))})", ids)}
+        experiment_ids = sorted({row[1] for row in decided.values()})
+        self.db.lock_rows("experiments", experiment_ids)
+        runtimes = {r.id: r for r in self._refresh(experiment_ids)}
+        existing = {}
+        for decision_id, source, value, seq in self.db.query(
+                f"SELECT decision_id, source, value, learn_seq FROM rewards "
+                f"WHERE decision_id IN ({placeholders(len(ids))})", ids):
+            existing[(decision_id, source)] = (value, seq)
+        learning = {i: [] for i in experiment_ids}  # experiment -> [(decision row, value)]
+        inserts = []
+        for work in works:
+            key_info, decision_id, value = work.payload
+            try:
+                work.result = self._one_reward(key_info, decision_id, value, decided, runtimes, existing, learning,
+                                               inserts, now)
+            except Refused as refusal:
+                work.result = refusal
+        kept = []
+        for experiment_id, rows in learning.items():
+            if not rows:
+                continue
+            runtime = runtimes[experiment_id]
+            start = runtime.learner.learned
+            for offset, (row, _value, insert) in enumerate(rows):
+                insert[5] = start + offset + 1  # learn_seq, in the order the state learns them
+            self.db.execute("UPDATE experiments SET learned = ? WHERE id = ?", (start + len(rows), experiment_id))
+            arms = np.array([row[2] for row, _, _ in rows], np.int32)
+            values = np.array([v for _, v, _ in rows], np.float32)
+            contexts = _contexts(runtime, [row[4] for row, _, _ in rows])
+            kept.append((runtime, runtime.learner.learned_state(arms, values, contexts), len(rows)))
+        self.db.executemany("INSERT INTO rewards (decision_id, source, experiment_id, value, time, learn_seq) "
+                            "VALUES (?, ?, ?, ?, ?, ?)", [tuple(i) for i in inserts])
+        for work in works:
+            if isinstance(work.result, dict):
+                arm = work.result.pop("_arm")
+                if not work.result["duplicate"]:
+                    key = (work.result["experiment"], arm)
+                    self.counts["rewards"][key] = self.counts["rewards"].get(key, 0) + 1
+        return kept
+
+    def _one_reward(self, key_info, decision_id, value, decided, runtimes, existing, learning, inserts, now):
+        row = decided.get(decision_id)
+        if row is None:
+            raise Refused(404, f"there is no decision {decision_id!r}; reward the decision_id a decision returned.")
+        runtime = runtimes[row[1]]
+        config = runtime.config
+        authorize(key_info, "writer", config.name)
+        value = check_reward(value, config.reward_kind, config.reward_range)
+        answer = {"decision_id": decision_id, "experiment": config.name, "value": value,
+                  "arm": config.arms[row[2]], "_arm": config.arms[row[2]]}
+        previous = existing.get((decision_id, "client"))
+        if previous is not None:
+            if previous[0] != value:
+                raise Refused(409, f"decision {decision_id!r} was already rewarded {previous[0]:g}; a different "
+                                   f"value ({value:g}) is refused.")
+            return {**answer, "learned": previous[1] is not None, "duplicate": True,
+                    "note": "this reward was already reported; it counts once."}
+        late_by = now - row[3] - config.reward_wait_seconds
+        defaulted = (decision_id, "default") in existing
+        insert = [decision_id, "client", row[1], value, now, None]
+        inserts.append(insert)
+        existing[(decision_id, "client")] = (value, None if (late_by > 0 or defaulted) else -1)
+        if late_by > 0 or defaulted:
+            note = (f"this reward came {now - row[3]:.1f} s after its decision, past the wait of "
+                    f"{config.reward_wait_seconds:g} s: stored, not learned from")
+            if defaulted:
+                note += f" (the default reward {config.default_reward:g} was learned instead)"
+            return {**answer, "learned": False, "duplicate": False, "note": note + "."}
+        learning[row[1]].append((row, value, insert))
+        return {**answer, "learned": True, "duplicate": False, "note": "learned."}
+
+    # -- decisions --------------------------------------------------------------------------------
+    def _decisions(self, works: list[Work], learning=frozenset()) -> None:
+        now = time.time()
+        names = {w.payload[0] for w in works}
+        runtimes = {r.config.name: r for r in self._refresh(names=names, skip=learning)}
+        given = sorted({d for w in works for d, _ in w.payload[1] if d is not None})
+        stored = self._stored_decisions(given)
+        fresh: dict[int, list] = {}  # experiment id -> [(work, slot, decision_id, vector, twins)]
+        seen: dict[str, tuple[int, list]] = {}  # a client id new in this batch -> (experiment, its twins)
+        for work in works:
+            name, requests = work.payload
+            runtime = runtimes.get(name)
+            try:
+                if runtime is None:
+                    raise Refused(404, f"there is no experiment named {name!r}; create it first (POST /v1/experiments).")
+                if runtime.status != "active":
+                    raise Refused(409, f"experiment {name!r} is {runtime.status}; resume it to decide again.")
+                vectors = []
+                for index, (decision_id, context) in enumerate(requests):
+                    try:
+                        vectors.append(context_vector(runtime.config, context))
+                    except Refused as refusal:
+                        where = f"decision {index}: " if len(requests) > 1 else ""
+                        raise Refused(refusal.status, where + str(refusal)) from None
+                    owner = stored[decision_id][1] if decision_id in stored else seen.get(decision_id, (runtime.id,))[0]
+                    if owner != runtime.id:
+                        raise Refused(409, f"decision_id {decision_id!r} already belongs to another experiment; "
+                                           f"choose a new one.")
+            except Refused as refusal:
+                work.result = refusal
+                continue
+            work.result = [None] * len(requests)
+            for slot, ((decision_id, _), vector) in enumerate(zip(requests, vectors)):
+                if decision_id in stored:
+                    work.result[slot] = _decision_answer(runtime, stored[decision_id])
+                elif decision_id is not None and decision_id in seen:  # the same id twice in one batch
+                    seen[decision_id][1].append((work, slot))
+                else:
+                    twins = []
+                    if decision_id is not None:
+                        seen[decision_id] = (runtime.id, twins)
+                    fresh.setdefault(runtime.id, []).append([work, slot, decision_id, vector, twins])
+        for experiment_id, pending in fresh.items():
+            self._draw(self.runtimes[experiment_id], pending, now)
+
+    def _stored_decisions(self, ids) -> dict:
+        if not ids:
+            return {}
+        rows = self.db.query(f"SELECT decision_id, experiment_id, time, arm, propensity, served FROM decisions "
+                             f"WHERE decision_id IN ({placeholders(len(ids))})", ids)
+        return {row[0]: row for row in rows}
+
+    def _draw(self, runtime: Runtime, pending: list, now: float) -> None:
+        """Draw arms for the new decisions of one experiment, store them and fill in the answers."""
+        n = len(pending)
+        vectors = np.array([p[3] for p in pending], np.float64).reshape(n, len(runtime.config.features))
+        arms, probs, policy = runtime.learner.decide(vectors, n)
+        rows = []
+        for (work, slot, decision_id, vector, _), arm, p in zip(pending, arms, probs):
+            decision_id = decision_id if decision_id is not None else uuid.uuid4().hex
+            context = json.dumps(vector) if runtime.config.features else None
+            rows.append((decision_id, runtime.id, now, int(arm), max(float(p[arm]), MIN_PROPENSITY), policy, context))
+        self.db.executemany("INSERT INTO decisions (decision_id, experiment_id, time, arm, propensity, served, context) "
+                            "VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (decision_id) DO NOTHING", rows)
+        # Another server may have stored a client's id first: the database's row is the answer.
+        truth = self._stored_decisions([row[0] for row, p in zip(rows, pending) if p[2] is not None])
+        mine = {row[0] for row in rows if row[0] not in truth or tuple(truth[row[0]][1:6]) == row[1:6]}
+        totals = np.zeros(runtime.config.n_arms)
+        intended = np.zeros(runtime.config.n_arms)
+        for row, p in zip(rows, probs):
+            if row[0] in mine:
+                totals[row[3]] += 1
+                intended += p
+        self.db.executemany("UPDATE arm_totals SET decisions = decisions + ?, intended = intended + ? "
+                            "WHERE experiment_id = ? AND arm = ?",
+                            [(int(totals[a]), float(intended[a]), runtime.id, a)
+                             for a in range(runtime.config.n_arms) if totals[a] or intended[a]])
+        for (work, slot, decision_id, _, twins), row in zip(pending, rows):
+            final = truth.get(row[0], row[:6]) if decision_id is not None else row[:6]
+            if final[1] != runtime.id:
+                work.result = Refused(409, f"decision_id {decision_id!r} already belongs to another experiment.")
+                continue
+            answer = _decision_answer(runtime, final)
+            if not isinstance(work.result, Refused):
+                work.result[slot] = answer
+            for twin_work, twin_slot in twins:
+                if not isinstance(twin_work.result, Refused):
+                    twin_work.result[twin_slot] = answer
+            if row[0] in mine:
+                key = (runtime.config.name, answer["arm"])
+                self.counts["decisions"][key] = self.counts["decisions"].get(key, 0) + 1
+
+    # -- default rewards --------------------------------------------------------------------------
+    def _sweep(self) -> None:
+        """Learn the default reward of every decision still unrewarded at the end of its wait."""
+        due = [r for r in self.runtimes.values() if r.config.default_reward is not None]
+        if not due:
+            with self.db.transaction(write=False):
+                self._refresh(None)  # notice experiments other processes created
+            return
+        kept = []
+        now = time.time()
+        with self.db.transaction():
+            self.db.lock_rows("experiments", [r.id for r in due])
+            runtimes = self._refresh([r.id for r in due])
+            for runtime in runtimes:
+                if runtime.config.default_reward is None:
+                    continue
+                (since,), = self.db.query("SELECT swept_until FROM experiments WHERE id = ?", (runtime.id,))
+                cutoff = now - runtime.config.reward_wait_seconds
+                if cutoff <= since:
+                    continue
+                rows = self.db.query(
+                    "SELECT d.decision_id, d.experiment_id, d.arm, d.time, d.context FROM decisions d "
+                    "WHERE d.experiment_id = ? AND d.time >= ? AND d.time < ? AND NOT EXISTS "
+                    "(SELECT 1 FROM rewards r WHERE r.decision_id = d.decision_id) ORDER BY d.time, d.decision_id",
+                    (runtime.id, since, cutoff))
+                start, value = runtime.learner.learned, runtime.config.default_reward
+                self.db.executemany("INSERT INTO rewards (decision_id, source, experiment_id, value, time, learn_seq) "
+                                    "VALUES (?, 'default', ?, ?, ?, ?)",
+                                    [(row[0], runtime.id, value, now, start + i + 1) for i, row in enumerate(rows)])
+                self.db.execute("UPDATE experiments SET swept_until = ?, learned = ? WHERE id = ?",
+                                (cutoff, start + len(rows), runtime.id))
+                if rows:
+                    arms = np.array([row[2] for row in rows], np.int32)
+                    contexts = _contexts(runtime, [row[4] for row in rows])
+                    kept.append((runtime, runtime.learner.learned_state(arms, np.full(len(rows), value, np.float32),
+                                                                         contexts), len(rows)))
+        for runtime, state, count in kept:
+            runtime.learner.keep(state, count)
+
+
+def _contexts(runtime: Runtime, texts) -> np.ndarray | None:
+    if not runtime.learner.width:
+        return None
+    return np.array([json.loads(t) for t in texts], np.float64).reshape(len(texts), len(runtime.config.features))
+
+
+def _decision_answer(runtime: Runtime, row) -> dict:
+    decision_id, _experiment_id, when, arm, propensity, served = row[:6]
+    return {"decision_id": decision_id, "experiment": runtime.config.name, "arm": runtime.config.arms[arm],
+            "arm_index": int(arm), "propensity": float(propensity), "time": float(when), "served_by": served}
