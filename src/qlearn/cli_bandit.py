@@ -94,8 +94,15 @@ def simulate_command(
     seed: int = typer.Option(0, help="Root random seed."),
     plot: Optional[Path] = typer.Option(None, help="Save a regret plot (PNG) with the Lai-Robbins bound here."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    against: Optional[str] = typer.Option(None, help="Drive a running `qlearn serve` at this URL with the arms "
+                                                     "(key in $QLEARN_SERVE_KEY) and print its regret beside "
+                                                     "the in-process simulation."),
 ):
     """Simulate bandit strategies and report regret against the best arm and the Lai-Robbins bound."""
+    if against is not None:
+        from qlearn.serve.rehearsal import rehearse_command
+
+        return rehearse_command(against, arms, strategies_text, horizon, runs, seed, as_json)
     import jax
     import numpy as np
 

@@ -39,7 +39,7 @@ from qlearn.errors import QlearnError
 
 ESTIMATORS = ("replay", "ips", "snips", "dr")
 REWARD_MODELS = ("ridge", "mean")
-IGNORED_COLUMNS = ("round", "timestamp")
+IGNORED_COLUMNS = ("round", "timestamp", "decision_id", "time")  # the last two: `qlearn serve`'s log
 
 
 # -- the log --------------------------------------------------------------------------------------
@@ -95,6 +95,8 @@ def validate_log(frame: pd.DataFrame, features: Optional[Sequence[str]] = None, 
         raise QlearnError(f"A log must be a pandas DataFrame, got {type(frame).__name__}.")
     if reward not in frame.columns and reward == "reward" and "click" in frame.columns:
         reward = "click"
+    if action not in frame.columns and action == "action" and "arm" in frame.columns:  # `qlearn serve`'s log
+        action = "arm"
     for column in (action, propensity, reward):
         if column not in frame.columns:
             shown = ", ".join(map(str, frame.columns[:12])) + (", ..." if len(frame.columns) > 12 else "")

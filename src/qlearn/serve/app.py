@@ -23,6 +23,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from qlearn.errors import QlearnError
 from qlearn.serve import operations
 from qlearn.serve.experiments import parse_config
 from qlearn.serve.keys import RateLimiter, Refused, authorize, bearer, key_hash
@@ -122,6 +123,10 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     @app.exception_handler(Refused)
     async def refused(request, error: Refused):
         return JSONResponse({"error": str(error)}, error.status, headers=error.headers)
+
+    @app.exception_handler(QlearnError)
+    async def bad_input(request, error: QlearnError):  # any other bad input of the library below
+        return JSONResponse({"error": str(error)}, 422)
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request, error: RequestValidationError):
