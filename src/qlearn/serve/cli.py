@@ -58,8 +58,13 @@ def serve(
     if not db:
         os.environ.pop("QLEARN_SERVE_DB")
     import logging
+    import signal
+    import sys
 
     logging.getLogger("qlearn.serve").setLevel(log_level.upper())
+    # uvicorn drains on SIGTERM, then raises the signal again to exit; with this handler behind
+    # its own, that exit is status 0 (a clean stop), not "killed by SIGTERM".
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     uvicorn.run("qlearn.serve.app:app_from_env", factory=True, host=host, port=port, workers=workers,
                 log_level=log_level, access_log=False, timeout_graceful_shutdown=30)
 
