@@ -4,16 +4,11 @@ an in-process app with keys, and real `qlearn serve` processes on 127.0.0.1."""
 from __future__ import annotations
 
 import contextlib
-import glob
 import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import time
-import uuid
 from pathlib import Path
 
 import pytest
@@ -24,55 +19,22 @@ pytest.importorskip("httpx")
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pg_bin(name: str) -> str | None:
-    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
-    return found[-1] if found else shutil.which(name)
-
-
-def _as_postgres(command: list[str]) -> list[str]:
-    """The server refuses to run as root: run its tools as the postgres user then."""
-    if os.geteuid() != 0:
-        return command
-    return ["runuser", "-u", "postgres", "--", *command]
-
-
 @pytest.fixture(scope="session")
 def postgres_cluster():
-    """A throwaway PostgreSQL cluster in a temporary folder; yields its base URL."""
-    initdb, pg_ctl = _pg_bin("initdb"), _pg_bin("pg_ctl")
-    if initdb is None or pg_ctl is None:
+    """A throwaway PostgreSQL cluster for the session; yields its base URL."""
+    from qlearn.serve import pgtemp
+
+    if pgtemp.tool("initdb") is None or pgtemp.tool("pg_ctl") is None:
         pytest.skip("PostgreSQL's initdb/pg_ctl are not installed (Debian: apt-get install postgresql).")
     pytest.importorskip("psycopg")
-    folder = tempfile.mkdtemp(prefix="qlearn-pg-")
-    if os.geteuid() == 0:
-        shutil.chown(folder, "postgres")
-    data, port = os.path.join(folder, "data"), free_port()
-    subprocess.run(_as_postgres([initdb, "-D", data, "-A", "trust", "-U", "postgres", "-E", "UTF8", "--no-sync"]),
-                   check=True, capture_output=True, timeout=120)
-    options = f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=50"
-    subprocess.run(_as_postgres([pg_ctl, "-D", data, "-o", options, "-l", os.path.join(folder, "log"), "-w", "start"]),
-                   check=True, capture_output=True, timeout=120)
-    try:
-        yield f"postgresql://postgres@127.0.0.1:{port}"
-    finally:
-        subprocess.run(_as_postgres([pg_ctl, "-D", data, "-m", "immediate", "-w", "stop"]), capture_output=True,
-                       timeout=60)
-        shutil.rmtree(folder, ignore_errors=True)
+    with pgtemp.temporary_cluster() as base:
+        yield base
 
 
 def new_postgres_database(base: str) -> str:
-    import psycopg
+    from qlearn.serve import pgtemp
 
-    name = "t" + uuid.uuid4().hex[:12]
-    with psycopg.connect(f"{base}/postgres", autocommit=True) as connection:
-        connection.execute(f"CREATE DATABASE {name}")
-    return f"{base}/{name}"
+    return pgtemp.new_database(base)
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -140,6 +102,8 @@ class Server:
     """A `qlearn serve` process on 127.0.0.1."""
 
     def __init__(self, db: str, port: int | None = None, extra=()):
+        from qlearn.serve.pgtemp import free_port
+
         self.db, self.port = db, port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "PYTHONPATH": str(SRC), "QLEARN_CPU_DEVICES": "1"}

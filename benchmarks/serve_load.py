@@ -1,0 +1,211 @@
+"""Load on `qlearn serve` over loopback: wrk, concurrency 64, half decisions and half rewards.
+
+    python benchmarks/serve_load.py [--seconds 10] [--connections 64] [--quick] [--json]
+
+Three servers, one after another, on the same stack (FastAPI on uvicorn, one process):
+(a) a bare endpoint answering both routes with a constant JSON (the HTTP stack's ceiling here),
+(b) `qlearn serve` on SQLite, (c) on a throwaway PostgreSQL cluster. The load is Debian's `wrk`
+with a Lua script: every other request decides (a fresh client decision_id) and the others reward
+decisions made before the run (each once), so no reward waits for a decision in flight. Prints
+requests/s, p50 and p99 latency, errors, the ratios of (b) and (c) to (a), and decisions/s per
+server core beside BanditDB's 2,500 (its 10,000 predictions/s on 4 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+BANDITDB_PER_CORE = 2500.0
+LUA = r"""
+local threads_made = 0
+function setup(thread) thread:set("tid", threads_made); threads_made = threads_made + 1 end
+local counter = 0
+local headers = {["Authorization"] = "Bearer %(key)s", ["Content-Type"] = "application/json"}
+request = function()
+  counter = counter + 1
+  if counter %% 2 == 1 then
+    local body = '{"decision_id":"w' .. tid .. '-' .. counter .. '"}'
+    return wrk.format("POST", "/v1/experiments/%(experiment)s/decisions", headers, body)
+  end
+  local slot = tid * %(pool)d + (counter / 2) %% %(pool)d
+  return wrk.format("POST", "/v1/decisions/pre-" .. slot .. "/reward", headers, '{"value":' .. (slot %% 3 == 0 and 1 or 0) .. '}')
+end
+"""
+BARE_APP = '''
+from fastapi import FastAPI
+app = FastAPI()
+ANSWER = {"decision_id": "x", "experiment": "bench", "arm": "a", "arm_index": 0, "propensity": 0.5}
+@app.post("/v1/experiments/{name}/decisions")
+async def decide(name: str):
+    return ANSWER
+@app.post("/v1/decisions/{decision_id}/reward")
+async def reward(decision_id: str):
+    return ANSWER
+@app.get("/healthz")
+async def healthz():
+    return {"status": "ok"}
+'''
+
+
+def wait_ready(url: str, process, timeout: float = 300.0) -> None:
+    import httpx
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if process.poll() is not None:
+            raise SystemExit(f"the server at {url} exited with {process.returncode}")
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
+                return
+        time.sleep(0.3)
+    raise SystemExit(f"the server at {url} did not start")
+
+
+@contextlib.contextmanager
+def server(command, env, url):
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_ready(url, process)
+        yield process
+    finally:
+        process.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            process.wait(timeout=60)
+        if process.poll() is None:
+            process.kill()
+
+
+def parse_wrk(text: str) -> dict:
+    """Requests/s, p50/p99 (ms) and errors from wrk's --latency report."""
+    def ms(value: str) -> float:
+        number, unit = re.match(r"([\d.]+)(\w+)", value).groups()
+        return float(number) * {"us": 1e-3, "ms": 1.0, "s": 1e3, "m": 6e4}[unit]
+
+    rps = float(re.search(r"Requests/sec:\s+([\d.]+)", text).group(1))
+    p50 = ms(re.search(r"^\s+50%\s+(\S+)", text, re.M).group(1))
+    p99 = ms(re.search(r"^\s+99%\s+(\S+)", text, re.M).group(1))
+    non2xx = re.search(r"Non-2xx or 3xx responses:\s+(\d+)", text)
+    sockets = re.search(r"Socket errors: connect (\d+), read (\d+), write (\d+), timeout (\d+)", text)
+    errors = (int(non2xx.group(1)) if non2xx else 0) + (sum(map(int, sockets.groups())) if sockets else 0)
+    return {"requests_per_second": rps, "p50_ms": p50, "p99_ms": p99, "errors": errors}
+
+
+def run_wrk(url, key, experiment, pool, seconds, connections, threads) -> dict:
+    script = LUA % {"key": key, "experiment": experiment, "pool": pool}
+    with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as handle:
+        handle.write(script)
+    done = subprocess.run(["wrk", f"-t{threads}", f"-c{connections}", f"-d{seconds}s", "--latency", "-s", handle.name,
+                           url], capture_output=True, text=True, timeout=seconds + 120)
+    os.unlink(handle.name)
+    if done.returncode != 0:
+        raise SystemExit(f"wrk failed: {done.stderr}")
+    try:
+        return parse_wrk(done.stdout)
+    except AttributeError:
+        raise SystemExit(f"cannot read wrk's report:\n{done.stdout}\n{done.stderr}") from None
+
+
+def prepare(url, admin, pool_size):
+    """An experiment and `pool_size` decisions made before the run (the rewards' targets)."""
+    import httpx
+
+    headers = {"Authorization": f"Bearer {admin}"}
+    answer = httpx.post(f"{url}/v1/experiments", headers=headers, timeout=300,
+                        json={"name": "bench", "arms": ["a", "b", "c", "d", "e"], "strategy": "thompson",
+                              "reward_wait_seconds": 86400})
+    assert answer.status_code == 201, answer.text
+    for start in range(0, pool_size, 1000):
+        batch = [{"decision_id": f"pre-{i}"} for i in range(start, min(start + 1000, pool_size))]
+        answer = httpx.post(f"{url}/v1/experiments/bench/decisions/batch", headers=headers, json={"decisions": batch},
+                            timeout=300)
+        assert answer.status_code == 200, answer.text
+
+
+def measure_service(db, args, env, pool) -> dict:
+    from qlearn.serve import operations
+    from qlearn.serve.database import Database
+    from qlearn.serve.pgtemp import free_port
+    from qlearn.serve.schema import migrate
+
+    database = Database(db)
+    migrate(database)
+    with database.transaction():
+        admin = operations.create_key(database, None, "admin")["key"]
+    database.close()
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    command = [sys.executable, "-m", "qlearn.cli", "serve", "--db", db, "--port", str(port), "--rate-limit", "0",
+               "--log-level", "warning"]
+    with server(command, env, url):
+        prepare(url, admin, pool * args.threads)
+        run_wrk(url, admin, "bench", pool, 2, args.connections, args.threads)  # warm: compile every batch size
+        return run_wrk(url, admin, "bench", pool, args.seconds, args.connections, args.threads)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=int, default=10)
+    parser.add_argument("--connections", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=2, help="wrk threads")
+    parser.add_argument("--quick", action="store_true", help="3-second runs")
+    parser.add_argument("--skip-postgresql", action="store_true")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    if args.quick:
+        args.seconds = 3
+    if shutil.which("wrk") is None:
+        raise SystemExit("benchmarks/serve_load.py needs wrk (Debian: apt-get install wrk).")
+    from qlearn.serve import pgtemp
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "QLEARN_CPU_DEVICES": "1"}
+    env.pop("XLA_FLAGS", None)
+    # Rewards use each pre-made decision once: enough of them for the longest run at 20,000 requests/s.
+    pool = max(2000, (args.seconds + 2) * 10_000 // args.threads)
+    results = {}
+    with tempfile.TemporaryDirectory() as folder:
+        bare = Path(folder) / "bare_app.py"
+        bare.write_text(BARE_APP)
+        port = pgtemp.free_port()
+        url = f"http://127.0.0.1:{port}"
+        with server([sys.executable, "-m", "uvicorn", "bare_app:app", "--port", str(port), "--log-level", "warning",
+                     "--no-access-log", "--app-dir", folder], env, url):
+            run_wrk(url, "none", "bench", pool, 2, args.connections, args.threads)
+            results["bare"] = run_wrk(url, "none", "bench", pool, args.seconds, args.connections, args.threads)
+        results["sqlite"] = measure_service(str(Path(folder) / "bench.sqlite"), args, env, pool)
+        if not args.skip_postgresql:
+            with pgtemp.temporary_cluster() as base:
+                results["postgresql"] = measure_service(pgtemp.new_database(base), args, env, pool)
+    bare = results["bare"]
+    for name, row in results.items():
+        row["ratio_rps_to_bare"] = row["requests_per_second"] / bare["requests_per_second"]
+        row["ratio_p99_to_bare"] = row["p99_ms"] / bare["p99_ms"]
+        row["decisions_per_second_per_core"] = row["requests_per_second"] / 2  # one server process: one core
+    summary = {"seconds": args.seconds, "connections": args.connections, "cpu_count": os.cpu_count(),
+               "banditdb_decisions_per_second_per_core": BANDITDB_PER_CORE, "results": results}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return
+    print(f"wrk, {args.connections} connections, {args.seconds} s, half decisions, half rewards; one server process")
+    print(f"{'server':<12}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}{'x bare':>8}{'p99 x bare':>12}"
+          f"{'decisions/s/core':>18}")
+    for name, row in results.items():
+        print(f"{name:<12}{row['requests_per_second']:>10,.0f}{row['p50_ms']:>9.2f}{row['p99_ms']:>9.2f}"
+              f"{row['errors']:>8}{row['ratio_rps_to_bare']:>8.2f}{row['ratio_p99_to_bare']:>12.2f}"
+              f"{row['decisions_per_second_per_core']:>18,.0f}")
+    print(f"BanditDB: {BANDITDB_PER_CORE:,.0f} decisions/s per core (10,000/s on 4 cores, its own figure).")
+
+
+if __name__ == "__main__":
+    main()

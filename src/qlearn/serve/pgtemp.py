@@ -1,0 +1,68 @@
+"""A throwaway PostgreSQL cluster in a temporary folder (for tests, benchmarks and rehearsals).
+
+`initdb` and `pg_ctl` run as the `postgres` user when this process is root (the server refuses
+to run as root). The cluster listens on 127.0.0.1 only and is stopped and deleted on exit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import uuid
+
+from qlearn.errors import QlearnError
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def tool(name: str) -> str | None:
+    """The newest installed PostgreSQL tool `name` (Debian keeps them out of PATH), or None."""
+    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    return found[-1] if found else shutil.which(name)
+
+
+def _as_postgres(command: list[str]) -> list[str]:
+    return ["runuser", "-u", "postgres", "--", *command] if os.geteuid() == 0 else command
+
+
+@contextlib.contextmanager
+def temporary_cluster():
+    """Yields the base URL (postgresql://postgres@127.0.0.1:PORT) of a fresh cluster."""
+    initdb, pg_ctl = tool("initdb"), tool("pg_ctl")
+    if initdb is None or pg_ctl is None:
+        raise QlearnError("PostgreSQL's initdb and pg_ctl are not installed (Debian: apt-get install postgresql).")
+    folder = tempfile.mkdtemp(prefix="qlearn-pg-")
+    if os.geteuid() == 0:
+        shutil.chown(folder, "postgres")
+    data, port = os.path.join(folder, "data"), free_port()
+    try:
+        subprocess.run(_as_postgres([initdb, "-D", data, "-A", "trust", "-U", "postgres", "-E", "UTF8", "--no-sync"]),
+                       check=True, capture_output=True, timeout=120)
+        options = f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=50"
+        subprocess.run(_as_postgres([pg_ctl, "-D", data, "-o", options, "-l", os.path.join(folder, "log"), "-w",
+                                     "start"]), check=True, capture_output=True, timeout=120)
+        yield f"postgresql://postgres@127.0.0.1:{port}"
+    finally:
+        subprocess.run(_as_postgres([pg_ctl, "-D", data, "-m", "immediate", "-w", "stop"]), capture_output=True,
+                       timeout=60)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def new_database(base: str) -> str:
+    """A new empty database in the cluster at `base`; its URL."""
+    import psycopg
+
+    name = "q" + uuid.uuid4().hex[:12]
+    with psycopg.connect(f"{base}/postgres", autocommit=True) as connection:
+        connection.execute(f"CREATE DATABASE {name}")
+    return f"{base}/{name}"
