@@ -62,8 +62,9 @@ class Client:
         return self._call("POST", f"/v1/decisions/{decision_id}/reward", json={"value": value})
 
     def create_experiment(self, name: str, arms: Sequence[str], strategy: str, **settings) -> dict:
-        return self._call("POST", "/v1/experiments", json={"name": name, "arms": list(arms), "strategy": strategy,
-                                                           **settings})
+        """Create an experiment (admin). The server compiles its strategy first: allow minutes."""
+        return self._call("POST", "/v1/experiments", timeout=300.0,
+                          json={"name": name, "arms": list(arms), "strategy": strategy, **settings})
 
     def experiment(self, name: str) -> dict:
         """Settings, status and per-arm statistics."""

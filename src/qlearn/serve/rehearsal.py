@@ -67,7 +67,7 @@ def rehearse_command(url: str, arms: str | None, strategies_text: str, horizon: 
     """The `--against` branch of `qlearn bandit simulate`: run, then print a table or JSON."""
     from rich.table import Table
 
-    from qlearn.cli_bandit import parse_rates
+    from qlearn.bandits.arms import check_rates
     from qlearn.cli_common import console, emit_json
 
     if arms is None:
@@ -77,7 +77,12 @@ def rehearse_command(url: str, arms: str | None, strategies_text: str, horizon: 
         raise QlearnError("--against needs an admin API key in $QLEARN_SERVE_KEY "
                           "(create one with qlearn serve keys create --role admin).")
     specs = [s.strip() for s in strategies_text.split(",") if s.strip()]
-    summary = rehearse(url, key, parse_rates(arms), specs, horizon, runs, seed)
+    try:
+        numbers = [float(part) for part in arms.split(",") if part.strip()]
+    except ValueError:
+        raise QlearnError(f"--arms {arms!r} is not a comma-separated list of click rates such as 0.10,0.12.") from None
+    rates = check_rates(numbers)
+    summary = rehearse(url, key, rates, specs, horizon, runs, seed)
     if as_json:
         return emit_json(summary)
     table = Table(title=f"served at {url} beside in-process ({runs:,} runs) x {horizon:,} impressions",
