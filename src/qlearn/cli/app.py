@@ -17,6 +17,7 @@ import qlearn.cli.bandit as bandit
 import qlearn.cli.cache as cache
 import qlearn.cli.results as results
 import qlearn.cli.train as train
+import qlearn.cli.serve as serve
 import qlearn.cli.tune as tune
 from qlearn.cli.common import APP_SETTINGS, console
 from qlearn.cli.lazy import LazyCommand
@@ -26,7 +27,7 @@ class QlearnGroup(TyperGroup):
     """The root group: Typer's, plus `train` and `tune`, whose options are built when they run."""
 
     ORDER = ("quickstart", "train", "eval", "optimal", "runs", "watch", "compare", "plot", "report", "bandit",
-             "tune", "cache")
+             "tune", "serve", "cache")
 
     def __init__(self, **settings):
         super().__init__(**settings)
@@ -66,6 +67,7 @@ app.command("plot")(analysis.plot_command)
 app.command("report")(analysis.report_command)
 app.add_typer(bandit.bandit_app, name="bandit",
               help="Bandits for ad selection: simulate strategies, A/B tests, offline evaluation.")
+app.add_typer(serve.serve_app, name="serve")
 app.add_typer(cache.cache_app, name="cache", help="The cache of compiled programs and per-env values: where, how big, clear.")
 
 
