@@ -9,12 +9,10 @@ The API key comes from $QLEARN_SERVE_KEY (an admin key: it creates the experimen
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
 
-from qlearn.errors import QlearnError
 
 
 def served_run(client, name: str, rates: np.ndarray, strategy: str, horizon: int, seed: int) -> dict:
