@@ -3,9 +3,11 @@
 
     python3 dev.py quickstart    install qlearn into .venv (once) and run `qlearn quickstart`
     python3 dev.py test          install qlearn with its test extras into .venv (once) and run the tests
+    python3 dev.py docs          install the docs extra into .venv (once) and build the site into site/
+                                 with --strict, running every code block on it; --serve serves it
 
-Both can be run again: the install is skipped while pyproject.toml is unchanged. Arguments after the
-job go to `qlearn quickstart` or to pytest (e.g. `python3 dev.py test -k parity`).
+They can be run again: the install is skipped while pyproject.toml is unchanged. Arguments after the
+job go to `qlearn quickstart`, to pytest (e.g. `python3 dev.py test -k parity`) or to mkdocs.
 """
 
 from __future__ import annotations
@@ -53,8 +55,25 @@ def main(argv: list[str]) -> int:
     if job == "test":
         ensure_installed("test")
         return subprocess.call([str(PYTHON), "-m", "pytest", "-n", "2", "-q", *rest], cwd=ROOT)
+    if job == "docs":
+        ensure_installed("docs")
+        return subprocess.call(docs_command(rest), cwd=ROOT, env=docs_env())
     print(__doc__)
     return 2
+
+
+def docs_command(rest: list[str]) -> list[str]:
+    """`mkdocs build --strict` into site/, or `mkdocs serve` with `--serve`."""
+    if "--serve" in rest:
+        rest = [arg for arg in rest if arg != "--serve"]
+        return [str(PYTHON), "-m", "mkdocs", "serve", "--strict", *rest]
+    return [str(PYTHON), "-m", "mkdocs", "build", "--strict", *rest]
+
+
+def docs_env() -> dict[str, str]:
+    """The environment of the docs build: the venv's `qlearn` first on PATH (the site runs it)."""
+    return {**os.environ, "PATH": os.pathsep.join([str(BIN), os.environ.get("PATH", "")]),
+            "NO_MKDOCS_2_WARNING": "1"}
 
 
 if __name__ == "__main__":

@@ -1,0 +1,153 @@
+"""The documentation site builds with --strict, and every code block on it runs.
+
+markdown-exec runs each ```python and ```console block marked exec="on" while the site is built; a
+block that raises or exits non-zero is a warning, and --strict turns any warning into a failed
+build. So the strict build is the test that every block runs; the tests below make sure that
+nothing escapes it: no code block goes unexecuted without saying why, a failing block does fail
+the build, the figures are on the pages, and the CLI reference is the command's own.
+"""
+
+from __future__ import annotations
+
+import re
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from conftest import DOCS, mkdocs_build
+
+FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[\w-]*)(?P<options>[^\n]*)$", re.MULTILINE)
+CODE_LANGUAGES = {"python", "py", "console", "bash", "sh", "shell", "pycon"}
+NOT_EXECUTED = re.compile(r"<!-- not executed: (?P<reason>[^>]{10,}) -->\s*$")
+TUTORIALS = ("concepts", "random-baseline", "q-learning", "q-network", "dqn", "bandits", "more-envs")
+
+
+def code_blocks(text: str) -> list[dict]:
+    """The fenced blocks of a Markdown page: language, options and the text before the fence."""
+    blocks, inside = [], False
+    for match in FENCE.finditer(text):
+        if inside:  # a closing fence
+            inside = False
+            continue
+        inside = True
+        blocks.append({"lang": match["lang"], "options": match["options"], "before": text[:match.start()],
+                       "line": text[:match.start()].count("\n") + 1})
+    return blocks
+
+
+def pages() -> list[Path]:
+    return sorted(path for path in DOCS.rglob("*.md") if "_support" not in path.parts)
+
+
+def test_every_code_block_runs_or_says_why_not():
+    unexplained, executed = [], 0
+    for page in pages():
+        for block in code_blocks(page.read_text(encoding="utf-8")):
+            if block["lang"] not in CODE_LANGUAGES:
+                continue
+            if re.search(r'\bexec="(on|1|true|yes)"', block["options"]):
+                executed += 1
+            elif not NOT_EXECUTED.search(block["before"]):
+                unexplained.append(f"{page.relative_to(DOCS)}:{block['line']} ```{block['lang']}{block['options']}")
+    assert not unexplained, ("code blocks that neither run (exec=\"on\") nor say why not "
+                             "(<!-- not executed: REASON --> just before the fence):\n" + "\n".join(unexplained))
+    assert executed >= 60, f"only {executed} executed blocks: the check above is reading the pages wrongly"
+
+
+def test_the_block_finder_sees_unexecuted_code():
+    page = textwrap.dedent('''\
+        ```python
+        print("not run")
+        ```
+
+        <!-- not executed: it needs a cluster of machines -->
+        ```bash
+        ray start --head
+        ```
+
+        ```python exec="on"
+        print("run")
+        ```
+        ''')
+    blocks = code_blocks(page)
+    assert [(b["lang"], 'exec="on"' in b["options"]) for b in blocks] == [("python", False), ("bash", False),
+                                                                          ("python", True)]
+    assert not NOT_EXECUTED.search(blocks[0]["before"]) and NOT_EXECUTED.search(blocks[1]["before"])
+
+
+@pytest.mark.slow
+def test_the_site_builds_strictly(site_build):
+    assert site_build["returncode"] == 0, f"mkdocs build --strict failed:\n{site_build['log']}"
+    print(f"\ndocs build: {site_build['seconds']:.0f} s")
+
+
+@pytest.mark.slow
+def test_a_failing_block_fails_the_strict_build(tmp_path):
+    pytest.importorskip("mkdocs", reason="the docs extra is not installed (pip install 'qlearn[docs]')")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "mkdocs.yml").write_text(textwrap.dedent("""\
+        site_name: failing blocks
+        plugins: [markdown-exec]
+        markdown_extensions: [pymdownx.superfences]
+        """))
+    (tmp_path / "docs" / "index.md").write_text(textwrap.dedent("""\
+        # A page whose blocks fail
+
+        ```python exec="on"
+        raise ValueError("this block fails")
+        ```
+
+        ```console exec="on" source="console"
+        $ qlearn train No-Such-Env-v0
+        ```
+        """))
+    done = mkdocs_build(tmp_path / "mkdocs.yml", tmp_path / "site", timeout=300)
+    log = done.stdout + done.stderr
+    assert done.returncode != 0, log
+    assert "Execution of python code block" in log and "this block fails" in log, log
+    assert "Execution of console code block" in log and "unexpected code 2" in log, log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("page", TUTORIALS)
+def test_each_tutorial_shows_figures_made_by_its_code(built_site, page):
+    built = built_site / "tutorials" / page / "index.html"
+    sources = re.findall(r'<img src="([^"]+)"', built.read_text(encoding="utf-8"))
+    assert sources, f"tutorials/{page} has no figure"
+    for source in sources:
+        image = (built.parent / source).read_bytes()
+        assert image[:8] == b"\x89PNG\r\n\x1a\n" or image[:6] in (b"GIF89a", b"GIF87a"), source
+
+
+def test_no_figure_is_checked_in():
+    images = [p for p in DOCS.rglob("*") if p.suffix.lower() in (".png", ".gif", ".svg", ".jpg", ".jpeg")]
+    assert not images, f"figures must be made by the build, not checked in: {images}"
+
+
+@pytest.mark.slow
+def test_the_cli_reference_is_the_commands_own(built_site):
+    import typer
+
+    from qlearn.cli import app
+
+    text = (built_site / "reference" / "cli" / "index.html").read_text(encoding="utf-8")
+
+    def walk(command, prefix):
+        yield prefix, command
+        for name, sub in getattr(command, "commands", {}).items():
+            yield from walk(sub, f"{prefix} {name}")
+
+    for path, command in walk(typer.main.get_command(app), "qlearn"):
+        assert f"<code>{path}</code>" in text, f"{path} is missing from the CLI reference"
+        for param in command.params:
+            for flag in getattr(param, "opts", []):
+                if flag.startswith("--") and not getattr(param, "hidden", False):
+                    assert flag in text, f"{path} {flag} is missing from the CLI reference"
+
+
+@pytest.mark.slow
+def test_the_built_site_runs_this_checkouts_code(built_site):
+    # The home page's example is executed, so its output (the optimum 7.93) is on the built page.
+    home = (built_site / "index.html").read_text(encoding="utf-8")
+    assert "optimum: 7.93" in home and "random policy: -771.09" in home
