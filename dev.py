@@ -54,7 +54,9 @@ def main(argv: list[str]) -> int:
         return subprocess.call([str(BIN / "qlearn"), "quickstart", *rest], cwd=ROOT)
     if job == "test":
         ensure_installed("test")
-        return subprocess.call([str(PYTHON), "-m", "pytest", "-n", "2", "-q", *rest], cwd=ROOT)
+        # loadgroup keeps the tests marked xdist_group("docs"), which share one build of the site,
+        # on one worker, so the other never waits for that build.
+        return subprocess.call([str(PYTHON), "-m", "pytest", "-n", "2", "--dist", "loadgroup", "-q", *rest], cwd=ROOT)
     if job == "docs":
         ensure_installed("docs")
         return subprocess.call(docs_command(rest), cwd=ROOT, env=docs_env())

@@ -50,7 +50,13 @@ def _build_once(folder: Path) -> dict:
 
 @pytest.fixture(scope="session")
 def site_build(tmp_path_factory) -> dict:
-    """{"returncode", "seconds", "log", "site": Path} of the one strict build of the site."""
+    """{"returncode", "seconds", "log", "site": Path} of the one strict build of the site.
+
+    QLEARN_DOCS_SITE=FOLDER tests a site already built there (by `python3 dev.py docs`) instead.
+    """
+    prebuilt = os.environ.get("QLEARN_DOCS_SITE")
+    if prebuilt:
+        return {"returncode": 0, "seconds": 0.0, "log": "", "site": Path(prebuilt).resolve()}
     pytest.importorskip("mkdocs", reason="the docs extra is not installed (pip install 'qlearn[docs]')")
     base = tmp_path_factory.getbasetemp()
     # Under pytest-xdist each worker has its own basetemp; their parent is shared by the session.

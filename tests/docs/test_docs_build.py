@@ -20,6 +20,8 @@ from conftest import DOCS, mkdocs_build
 FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[\w-]*)(?P<options>[^\n]*)$", re.MULTILINE)
 CODE_LANGUAGES = {"python", "py", "console", "bash", "sh", "shell", "pycon"}
 NOT_EXECUTED = re.compile(r"<!-- not executed: (?P<reason>[^>]{10,}) -->\s*$")
+# The tests that need the built site share one build: one pytest-xdist worker runs them all.
+on_the_built_site = pytest.mark.xdist_group("docs")
 TUTORIALS = ("concepts", "random-baseline", "q-learning", "q-network", "dqn", "bandits", "more-envs")
 
 
@@ -77,6 +79,7 @@ def test_the_block_finder_sees_unexecuted_code():
 
 
 @pytest.mark.slow
+@on_the_built_site
 def test_the_site_builds_strictly(site_build):
     assert site_build["returncode"] == 0, f"mkdocs build --strict failed:\n{site_build['log']}"
     print(f"\ndocs build: {site_build['seconds']:.0f} s")
@@ -110,6 +113,7 @@ def test_a_failing_block_fails_the_strict_build(tmp_path):
 
 
 @pytest.mark.slow
+@on_the_built_site
 @pytest.mark.parametrize("page", TUTORIALS)
 def test_each_tutorial_shows_figures_made_by_its_code(built_site, page):
     built = built_site / "tutorials" / page / "index.html"
@@ -126,6 +130,7 @@ def test_no_figure_is_checked_in():
 
 
 @pytest.mark.slow
+@on_the_built_site
 def test_the_cli_reference_is_the_commands_own(built_site):
     import typer
 
@@ -147,6 +152,7 @@ def test_the_cli_reference_is_the_commands_own(built_site):
 
 
 @pytest.mark.slow
+@on_the_built_site
 def test_the_built_site_runs_this_checkouts_code(built_site):
     # The home page's example is executed, so its output (the optimum 7.93) is on the built page.
     home = (built_site / "index.html").read_text(encoding="utf-8")

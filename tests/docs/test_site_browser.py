@@ -22,7 +22,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "analysis"))  # the report test's helper
 import chromium  # noqa: E402
 
-pytestmark = pytest.mark.slow
+# One build of the site serves every docs test: keep them on one pytest-xdist worker (--dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("docs")]
 
 WAIT_FOR_IMAGES_JS = """Promise.all(Array.from(document.images).map(img => img.decode().catch(() => null)))
   .then(() => JSON.stringify(Array.from(document.images).map(img => ({src: img.src, width: img.naturalWidth}))))"""
