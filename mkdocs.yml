@@ -40,7 +40,7 @@ plugins:
             show_source: false
             show_root_heading: true
             show_root_full_path: true
-            heading_level: 2
+            heading_level: 3
             members_order: source
             filters: ["!^_"]
             show_signature_annotations: true

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DOCS, mkdocs_build
+from docs_site import DOCS, mkdocs_build
 
 FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[\w-]*)(?P<options>[^\n]*)$", re.MULTILINE)
 CODE_LANGUAGES = {"python", "py", "console", "bash", "sh", "shell", "pycon"}
