@@ -127,7 +127,9 @@ class _Anchors(html.parser.HTMLParser):
             self.hrefs.append(attrs["href"])
 
 
+@functools.lru_cache(maxsize=None)
 def parse(path: Path) -> _Anchors:
+    """A built page's links and ids (each page is parsed once: the API page is large)."""
     parser = _Anchors()
     parser.feed(path.read_text(encoding="utf-8"))
     return parser
