@@ -51,6 +51,10 @@ def _compile_small_loops_natively() -> None:
 _use_every_cpu_core()
 _compile_small_loops_natively()
 
+from qlearn.cache import configure as _configure_compilation_cache  # noqa: E402  (imports no JAX)
+
+_configure_compilation_cache()  # before JAX starts: compiled programs persist across runs
+
 from qlearn.version import __version__  # noqa: E402
 
 # The public API, imported on first use (PEP 562) so that `import qlearn` and `qlearn --help`

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn import limits
+import qlearn.limits as limits
 from qlearn.bandits import arms as arms_lib
 from qlearn.bandits import regret as regret_lib
 from qlearn.bandits.strategies import Strategy

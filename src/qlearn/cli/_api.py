@@ -51,7 +51,7 @@ def q_network_config():
 
 def presets():
     """The presets module (jax-free): `PRESETS`, `DEFAULT_PRESETS`, `apply_preset`."""
-    from qlearn import presets as module
+    import qlearn.presets as module
 
     return module
 

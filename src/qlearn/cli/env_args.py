@@ -80,5 +80,7 @@ def parse_env_args(env_id: str, pairs: list[str]) -> dict[str, Any]:
             allowed = ", ".join(n for n in parameters if n not in ("self", "render_mode"))
             raise QlearnError(f"{env_id} has no option {key!r}; its options are {allowed}.")
         default = parameters[key].default if key in parameters else None
+        if key == "max_episode_steps":  # a count or none, whatever marker the env uses as its default
+            default = None
         parsed[key] = parse_value(text, None if default is inspect.Parameter.empty else default, key)
     return parsed
