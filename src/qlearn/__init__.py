@@ -7,6 +7,9 @@ random baseline and the true optimum beside every result.
 import importlib as _importlib
 import os as _os
 import sys as _sys
+import time as _time
+
+IMPORTED_AT = _time.perf_counter()  # when qlearn started: `qlearn.timings` without /proc
 
 
 def _use_every_cpu_core() -> None:
@@ -50,6 +53,10 @@ def _compile_small_loops_natively() -> None:
 
 _use_every_cpu_core()
 _compile_small_loops_natively()
+
+from qlearn.cache import configure as _configure_compilation_cache  # noqa: E402  (imports no JAX)
+
+_configure_compilation_cache()  # before JAX starts: compiled programs persist across runs
 
 from qlearn.version import __version__  # noqa: E402
 

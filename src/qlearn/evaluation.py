@@ -71,26 +71,51 @@ def rollouts_per_lane(env, agent, agent_states, params, key: jax.Array, episodes
     """`rollouts` for each lane of a batched agent state: [L, episodes] arrays (lanes in sequence)."""
     n_lanes = jax.tree.leaves(agent_states)[0].shape[0]
     keys = jax.random.split(key, n_lanes)
-    run = jax.jit(lambda states, keys: jax.lax.map(
-        lambda pair: rollouts(env, agent, pair[0], params, pair[1], episodes, explore), (states, keys)))
+    run = jax.jit(lambda states, keys: _lane_rollouts(env, agent, states, params, keys, episodes, explore))
     return jax.tree.map(np.asarray, run(agent_states, keys))
 
 
-def _lane_state(states, lane: int):
-    return jax.tree.map(lambda x: x[lane], states)
+def _lane_rollouts(env, agent, agent_states, params, keys, episodes: int, explore: bool = False):
+    return jax.lax.map(lambda pair: rollouts(env, agent, pair[0], params, pair[1], episodes, explore),
+                       (agent_states, keys))
 
 
-def exact_returns(env, agent, agent_states) -> np.ndarray | None:
-    """[L] the exact expected return of each lane's greedy policy, or None without an exact table."""
+def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_episodes: int, exact: bool):
+    """One compiled program for everything an evaluation simulates or reads off the agent.
+
+    `program(agent_states [L], seed int32) -> (greedy, probs, random)`: `greedy` the lanes'
+    greedy rollouts ([L, episodes] arrays; None when `episodes` is 0), `probs` [L, S, A] each
+    lane's greedy policy for the exact evaluation (None unless `exact`), `random` the random
+    policy's rollouts ([random_episodes] arrays; None when 0). One program instead of one per
+    part (and the eager key and policy operations between them, each compiled on its own): the
+    keys are made inside it, exactly as `evaluate_states` has always split them.
+    """
+    random_agent = RandomAgent()
+
+    def program(agent_states, seed):
+        eval_key, random_key = jax.random.split(jax.random.key(seed))
+        greedy = probs = randoms = None
+        if episodes > 0:
+            greedy = _lane_rollouts(env, agent, agent_states, params, jax.random.split(eval_key, n_lanes), episodes)
+        if exact:
+            probs = jax.vmap(lambda state: agent.policy_probs(state, env.spec.n_states))(agent_states)
+        if random_episodes > 0:
+            state = random_agent.init(random_key, env.spec)
+            randoms = rollouts(env, random_agent, state, params, random_key, random_episodes)
+        return greedy, probs, randoms
+
+    return jax.jit(program)
+
+
+def exact_returns(env, agent, agent_states, probs: np.ndarray | None = None) -> np.ndarray | None:
+    """[L] the exact expected return of each lane's greedy policy, or None without an exact table
+    (`probs`: the lanes' [L, S, A] policies, when computed already)."""
     if not has_exact_table(env):
         return None
     table, limit = env.transition_table(), env.spec.max_steps
-    n_lanes = jax.tree.leaves(agent_states)[0].shape[0]
-    values = []
-    for lane in range(n_lanes):
-        probs = np.asarray(agent.policy_probs(_lane_state(agent_states, lane), table.n_states))
-        values.append(mdp.evaluate_policy(table, probs, limit).mean_return)
-    return np.asarray(values)
+    if probs is None:
+        probs = np.asarray(jax.jit(jax.vmap(lambda state: agent.policy_probs(state, table.n_states)))(agent_states))
+    return np.asarray([mdp.evaluate_policy(table, lane_probs, limit).mean_return for lane_probs in probs])
 
 
 def has_exact_table(env) -> bool:
@@ -99,20 +124,32 @@ def has_exact_table(env) -> bool:
 
 
 def optimum(env, gamma: float = 0.99) -> dict[str, Any] | None:
-    """The optimal policy's numbers for an exact tabular env (`qlearn.optimal`), else None."""
+    """The optimal policy's numbers for an exact tabular env (`qlearn.optimal`, cached), else None."""
     if not has_exact_table(env):
         return None
-    return mdp.solve(env.transition_table(), env.spec.max_steps, gamma=gamma, env_id=env.spec.id).to_dict()
+    return mdp.optimal(env, gamma).to_dict()
+
+
+def _baseline(mean_return, mean_length, success_rate, exact: bool) -> dict[str, Any]:
+    return {"mean_return": float(mean_return), "mean_length": float(mean_length),
+            "success_rate": float(success_rate), "exact": exact}
+
+
+def exact_random_baseline(env) -> dict[str, Any]:
+    """The uniformly random policy's exact numbers (an exact tabular env; cached on disk)."""
+    value = mdp.random_policy_value(env)
+    return _baseline(value.mean_return, value.mean_length, value.success_rate, exact=True)
+
+
+def simulated_baseline(runs: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The random policy's numbers from its [episodes] rollouts."""
+    return _baseline(runs["return"].mean(), runs["length"].mean(), runs["success"].mean(), exact=False)
 
 
 def random_baseline(env, params, key: jax.Array, episodes: int) -> dict[str, Any]:
     """The uniformly random policy: exact where the table allows, else simulated."""
     if has_exact_table(env):
-        table = env.transition_table()
-        uniform = np.full((table.n_states, table.n_actions), 1.0 / table.n_actions)
-        value = mdp.evaluate_policy(table, uniform, env.spec.max_steps)
-        return {"mean_return": value.mean_return, "mean_length": value.mean_length,
-                "success_rate": value.success_rate, "exact": True}
+        return exact_random_baseline(env)
     agent = RandomAgent()
     state = agent.init(key, env.spec)
     if getattr(env, "is_host", False):
@@ -122,8 +159,7 @@ def random_baseline(env, params, key: jax.Array, episodes: int) -> dict[str, Any
         runs = {k: v[0] for k, v in host_rollouts(env, agent, batched, episodes, seed=int(jax.random.randint(key, (), 0, 2**30))).items()}
     else:
         runs = jax.tree.map(np.asarray, jax.jit(lambda k: rollouts(env, agent, state, params, k, episodes))(key))
-    return {"mean_return": float(runs["return"].mean()), "mean_length": float(runs["length"].mean()),
-            "success_rate": float(runs["success"].mean()), "exact": False}
+    return simulated_baseline(runs)
 
 
 def summarize(runs: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -142,19 +178,35 @@ def summarize(runs: dict[str, np.ndarray]) -> dict[str, Any]:
 
 def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int = 0,
                     max_abs_dq: list[float] | None = None, gamma: float = 0.99) -> "EvaluationReport":
-    """The evaluation report of batched agent states [L] (see `evaluate`)."""
-    host = getattr(env, "is_host", False)
-    params = None if host else env.default_params
-    key = jax.random.key(seed)
-    eval_key, random_key = jax.random.split(key)
-    report: dict[str, Any] = {"episodes": episodes}
-    if episodes > 0 and host:
-        from qlearn.training.host_envs import host_rollouts
+    """The evaluation report of batched agent states [L] (see `evaluate`).
 
-        report.update(summarize(host_rollouts(env, agent, agent_states, episodes, seed, max_steps=UNLIMITED_EVAL_STEPS)))
-    elif episodes > 0:
-        report.update(summarize(rollouts_per_lane(env, agent, agent_states, params, eval_key, episodes)))
-    exact = exact_returns(env, agent, agent_states)
+    On a native env everything simulated (the greedy episodes, the random policy's where it is
+    not exact) and the lanes' policies for the exact returns come from one compiled program
+    (`evaluation_program`); the optimum and the random policy's exact value from the value cache.
+    """
+    host = getattr(env, "is_host", False)
+    report: dict[str, Any] = {"episodes": episodes}
+    exact_table = has_exact_table(env)
+    random_episodes = episodes if host else max(episodes, 1000)
+    if host:
+        key = jax.random.key(seed)
+        random_key = jax.random.split(key)[1]
+        if episodes > 0:
+            from qlearn.training.host_envs import host_rollouts
+
+            report.update(summarize(host_rollouts(env, agent, agent_states, episodes, seed,
+                                                  max_steps=UNLIMITED_EVAL_STEPS)))
+        exact = exact_returns(env, agent, agent_states)
+        report["random"] = random_baseline(env, None, random_key, random_episodes)
+    else:
+        n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
+        program = evaluation_program(env, agent, env.default_params, n_lanes, episodes,
+                                     0 if exact_table else random_episodes, exact_table)
+        greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, np.int32(seed)))
+        if greedy is not None:
+            report.update(summarize(greedy))
+        exact = exact_returns(env, agent, agent_states, probs) if exact_table else None
+        report["random"] = exact_random_baseline(env) if exact_table else simulated_baseline(randoms)
     best = optimum(env, gamma)
     report["exact_mean_return"] = None if exact is None else float(exact.mean())
     report["per_seed_exact_mean_return"] = None if exact is None else exact.astype(float).tolist()
@@ -162,7 +214,6 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
     report["gap_to_optimum"] = None
     if exact is not None and best is not None:
         report["gap_to_optimum"] = float(best["horizon_optimum"] - exact.mean())
-    report["random"] = random_baseline(env, params, random_key, episodes if host else max(episodes, 1000))
     threshold = env.spec.reward_threshold
     report["reward_threshold"] = threshold
     measured = report.get("mean_return") if exact is None else report["exact_mean_return"]

@@ -1,4 +1,8 @@
-"""Shared pieces of the tuning tests: one 3x3 Taxi grid tuned once for the whole module."""
+"""Shared pieces of the tuning tests: one 3x3 Taxi grid tuned once for the whole module.
+
+Compiled programs are shared through qlearn's compilation cache, which `tests/conftest.py` points
+at one temporary folder for the session.
+"""
 
 import pytest
 
@@ -14,11 +18,3 @@ def taxi_grid(tmp_path_factory):
     out = tmp_path_factory.mktemp("tune") / "taxi-grid"
     return tune("Taxi-v4", "q-learning", GRID, seeds=4, episodes=1500, epsilon=0.1, out=out, eval_episodes=20,
                 chunk_steps=16 * 1024)
-
-
-@pytest.fixture(scope="session", autouse=True)
-def compile_cache(tmp_path_factory):
-    """One on-disk compile cache for the session: runs of the same shape compile once."""
-    from qlearn.tune import enable_compile_cache
-
-    enable_compile_cache(tmp_path_factory.mktemp("compile-cache"))

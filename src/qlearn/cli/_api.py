@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from qlearn.errors import QlearnError
+from qlearn.timings import phase
 
 
 # -- the config dataclasses (read for the options of `train` and `tune`) -------------------------
@@ -57,31 +58,31 @@ def presets():
 
 
 # -- the heavy library (imported when a command does its work) ----------------------------------
+def library(name: str):
+    """The module `name`, its import timed as the job's `import` phase (`qlearn.timings`)."""
+    import importlib
+
+    with phase("import"):
+        return importlib.import_module(name)
+
+
 def training():
     """`prepare`, `train`, `run`."""
-    import qlearn.training as module
-
-    return module
+    return library("qlearn.training")
 
 
 def runs():
     """The run folder module: `load`, `evaluate_run`, checkpoints, `save_result`."""
-    import qlearn.runs as module
-
-    return module
+    return library("qlearn.runs")
 
 
 def trackers():
-    import qlearn.trackers as module
-
-    return module
+    return library("qlearn.trackers")
 
 
 def tune_module():
     """`parse_grid`, `tune`."""
-    import qlearn.tune as module
-
-    return module
+    return library("qlearn.tune")
 
 
 def native_env_constructor(env_id: str):
@@ -93,9 +94,9 @@ def native_env_constructor(env_id: str):
 
 
 def solve_optimal(env: str, gamma: float, **env_kwargs):
-    from qlearn.mdp import optimal
-
-    return optimal(env, gamma=gamma, **env_kwargs)
+    optimal = library("qlearn.mdp").optimal
+    with phase("evaluate"):
+        return optimal(env, gamma=gamma, **env_kwargs)
 
 
 def play(*args, **kwargs):

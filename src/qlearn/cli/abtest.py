@@ -14,6 +14,8 @@ import typer
 from rich.table import Table
 
 from qlearn.cli.common import APP_SETTINGS, JSON_HELP, console, emit_json, friendly
+from qlearn.cli.timing import stamp, timed
+from qlearn.timings import phase
 from qlearn.errors import QlearnError
 
 abtest_app = typer.Typer(**APP_SETTINGS, help="Plan and analyse a classic A/B/n test, and run it beside bandit strategies.")
@@ -153,6 +155,7 @@ def analyse_command(
 # -- versus ---------------------------------------------------------------------------------------
 @abtest_app.command("versus")
 @friendly
+@timed
 def versus_command(
     arms: str = typer.Option("0.10,0.11,0.12,0.09,0.105", help="Click rates of the ads, the control first."),
     horizon: int = typer.Option(100_000, help="Impressions per run."),
@@ -169,9 +172,10 @@ def versus_command(
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Run a planned A/B test (explore, then commit) beside bandit strategies on the same click rates."""
-    import jax
+    with phase("import"):
+        import jax
 
-    from qlearn.bandits import abtest
+        from qlearn.bandits import abtest
 
     rates = _rates(arms)
     if horizon < 1:
@@ -181,8 +185,9 @@ def versus_command(
     fix = _correction(correction)
     planned = abtest.plan(rates[0], mde, alpha=alpha, power=power, n_arms=len(rates), relative=relative, correction=fix)
     started = time.perf_counter()
-    result = abtest.versus(rates, horizon, runs, _strategy_names(strategies), key=jax.random.key(seed), plan=planned,
-                           alpha=alpha, compare=compare, correction=fix)
+    with phase("train"):  # the simulation, its compiling apart
+        result = abtest.versus(rates, horizon, runs, _strategy_names(strategies), key=jax.random.key(seed),
+                               plan=planned, alpha=alpha, compare=compare, correction=fix)
     wall = time.perf_counter() - started
     if plot is not None:
         from qlearn.analysis.bandit_plots import plot_versus
@@ -190,7 +195,8 @@ def versus_command(
         plot_versus(result, plot)
     if as_json:
         data = {k: v for k, v in result.items() if k != "curves"}
-        return emit_json({**data, "wall_seconds": wall, "plot": None if plot is None else str(plot)})
+        return emit_json(stamp({**data, "wall_seconds": wall, "plot": None if plot is None else str(plot)}))
+    stamp({})  # for --profile
     table = Table(title=f"A/B test vs bandits: {horizon:,} impressions x {runs} runs, oracle "
                         f"{result['oracle_clicks']:,.0f} clicks", title_justify="left")
     for column in ("strategy", "clicks", "clicks lost (pseudo-regret)", "95% CI", "picks the best ad"):
@@ -254,6 +260,7 @@ def load_log(source: str, features: Optional[str]):
 
 
 @friendly
+@timed
 def offline_command(
     log_or_dataset: str = typer.Argument(..., metavar="LOG_OR_DATASET",
                                          help="A CSV log (context columns, action, propensity, reward) or obd:random/all."),
@@ -267,9 +274,10 @@ def offline_command(
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """What each strategy would have earned on logged clicks, beside the logging policy's own click rate."""
-    import jax
+    with phase("import"):
+        import jax
 
-    from qlearn.bandits import offline
+        from qlearn.bandits import offline
 
     chosen = [e.strip().lower() for e in estimators.split(",") if e.strip()]
     unknown = [e for e in chosen if e not in offline.ESTIMATORS]
@@ -282,8 +290,9 @@ def offline_command(
     log, description = load_log(log_or_dataset, features)
     policies = {spec: policy_from_spec(spec, log.n_actions) for spec in _strategy_names(strategies)}
     started = time.perf_counter()
-    result = offline.evaluate(log, policies, jax.random.key(seed), estimators=chosen, model=model,
-                              confidence=confidence)
+    with phase("evaluate"):
+        result = offline.evaluate(log, policies, jax.random.key(seed), estimators=chosen, model=model,
+                                  confidence=confidence)
     wall = time.perf_counter() - started
     data: dict[str, Any] = {
         "log": description, "rounds": result["rounds"], "n_actions": result["n_actions"],
@@ -291,6 +300,7 @@ def offline_command(
         "strategies": {name: {e: est.to_dict() for e, est in per.items()} for name, per in result["policies"].items()},
         "wall_seconds": wall,
     }
+    stamp(data)
     if as_json:
         return emit_json(data)
     level = f"{confidence:.0%}"

@@ -9,6 +9,8 @@ import typer
 from rich.table import Table
 
 from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
+from qlearn.cli.timing import stamp, timed
+from qlearn.timings import phase
 from qlearn.errors import QlearnError
 
 COMPARE_HELP = """Compare runs with sound statistics over their seeds.
@@ -53,6 +55,7 @@ def improvement_table(comparison) -> Table:
 
 
 @friendly
+@timed
 def compare_command(
     runs: list[Path] = typer.Argument(..., help="Run folders written by `qlearn train`."),
     metric: str = typer.Option("return", help="return, success or length (shorter is better)."),
@@ -62,13 +65,15 @@ def compare_command(
     seed: int = typer.Option(0, help="Seed of the bootstrap resamples."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
-    from qlearn.analysis.compare import compare
-
     if reps < 100:
         raise QlearnError(f"--reps must be at least 100 for a 95% interval, got {reps}.")
-    comparison = compare(runs, metric=metric, normalise=normalise, reps=reps, seed=seed)
+    with phase("import"):
+        from qlearn.analysis.compare import compare
+    with phase("evaluate"):
+        comparison = compare(runs, metric=metric, normalise=normalise, reps=reps, seed=seed)
+    timings = stamp({})["timings"]
     if as_json:
-        return emit_json(comparison.to_json())
+        return emit_json({**comparison.to_json(), "timings": timings})
     console.print(comparison_table(comparison))
     if len(comparison.entries) > 1:
         console.print(improvement_table(comparison))
@@ -98,6 +103,7 @@ def plot_command(
 
 
 @friendly
+@timed
 def report_command(
     runs: list[Path] = typer.Argument(..., help="Run folders written by `qlearn train`."),
     out: Path = typer.Option(Path("report.html"), "-o", "--out", help="The HTML page to write."),
@@ -106,9 +112,11 @@ def report_command(
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Write one self-contained HTML page: configs, the comparison, the plots, optimum and baseline."""
-    from qlearn.analysis.report import write_report
-
-    written = write_report(runs, out, metric=metric, normalise=normalise)
+    with phase("import"):
+        from qlearn.analysis.report import write_report
+    with phase("save"):  # the comparison and the plots are computed as the page is written
+        written = write_report(runs, out, metric=metric, normalise=normalise)
+    summary = stamp({"out": str(written), "bytes": written.stat().st_size, "runs": [str(r) for r in runs]})
     if as_json:
-        return emit_json({"out": str(written), "bytes": written.stat().st_size, "runs": [str(r) for r in runs]})
+        return emit_json(summary)
     console.print(f"Wrote {written} (open it in any browser; it needs no server).")

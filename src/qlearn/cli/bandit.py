@@ -18,6 +18,7 @@ from rich.table import Table
 
 from qlearn.cli.abtest import abtest_app, offline_command
 from qlearn.cli.common import APP_SETTINGS, JSON_HELP, console, emit_json, errors, friendly
+from qlearn.cli.timing import stamp, timed
 from qlearn.errors import QlearnError
 
 bandit_app = typer.Typer(**APP_SETTINGS, help="Bandits for ad selection: simulate strategies against the best "
@@ -82,6 +83,7 @@ def regret_plot(results: dict, bound_curve, path: Path, title: str) -> None:
 
 @bandit_app.command("simulate")
 @friendly
+@timed
 def simulate_command(
     arms: Optional[str] = typer.Option(None, help="Bernoulli click rates, comma-separated, e.g. 0.10,0.11,0.12."),
     testbed: Optional[str] = typer.Option(None, help="sutton-barto: a fresh 10-armed Gaussian testbed every run."),
@@ -94,11 +96,14 @@ def simulate_command(
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Simulate bandit strategies and report regret against the best arm and the Lai-Robbins bound."""
-    import jax
-    import numpy as np
+    from qlearn.timings import phase
 
-    from qlearn.bandits import arms as arms_lib
-    from qlearn.bandits import regret, simulate
+    with phase("import"):
+        import jax
+        import numpy as np
+
+        from qlearn.bandits import arms as arms_lib
+        from qlearn.bandits import regret, simulate
 
     started = time.perf_counter()
     if (arms is None) == (testbed is None):
@@ -113,7 +118,8 @@ def simulate_command(
     for index, (spec, strategy) in enumerate(chosen.items()):
         if not as_json:
             errors.print(f"simulating {spec} ({runs:,} runs x {horizon:,} steps)...", highlight=False)
-        results[spec] = simulate.run(bandit, strategy, horizon, runs, jax.random.fold_in(key, index))
+        with phase("train"):  # the simulation, its compiling apart
+            results[spec] = simulate.run(bandit, strategy, horizon, runs, jax.random.fold_in(key, index))
     bound = regret.bandit_bound(bandit, horizon)
     summary = {
         "horizon": horizon, "runs": runs, "bandit": bandit.name, "seed": seed,
@@ -138,6 +144,7 @@ def simulate_command(
         regret_plot(results, curve, plot, f"{bandit.name}: {runs:,} runs")
         summary["plot"] = str(plot)
     summary["wall_seconds"] = time.perf_counter() - started
+    stamp(summary)
     if as_json:
         return emit_json(summary)
     table = Table(title=f"{bandit.name}: {runs:,} runs x {horizon:,} steps", title_justify="left")

@@ -13,13 +13,15 @@ import typer
 
 import qlearn.cli._api as _api
 from qlearn.cli.common import errors
+from qlearn.cli.timing import stamp
 from qlearn.errors import RunInterrupted
 
 
 def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: int, as_json: bool,
                  resume: Optional[Path] = None, prefix: Optional[str] = None,
                  track: Optional[str] = None) -> dict[str, Any]:
-    """Train (or resume) into a run folder through `qlearn.run`; the summary dict `--json` prints."""
+    """Train (or resume) into a run folder through `qlearn.run`; the summary dict `--json` prints
+    (its `timings` those of the whole process)."""
     config = dataclasses.replace(config, eval_episodes=eval_episodes)
     if resume is None and out is None:
         out = _api.runs().default_run_dir(config, prefix=prefix)
@@ -29,4 +31,4 @@ def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: in
     except RunInterrupted as interrupted:
         errors.print(str(interrupted))
         raise typer.Exit(130) from None
-    return run.summary.to_dict()
+    return stamp(run.summary.to_dict())  # the process's timings: start-up and the CLI's imports too

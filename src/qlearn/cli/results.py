@@ -14,6 +14,7 @@ from rich.table import Table
 import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
+from qlearn.cli.timing import stamp, timed
 from qlearn.errors import QlearnError
 
 RUN_HELP = "A run folder written by `qlearn train`."
@@ -56,6 +57,7 @@ def print_timing(summary: dict[str, Any]) -> None:
 
 
 @friendly
+@timed
 def eval_command(
     run: Path = typer.Argument(..., help=RUN_HELP),
     episodes: int = typer.Option(1000, help="Greedy evaluation episodes per seed."),
@@ -68,15 +70,17 @@ def eval_command(
     _api.read_record(run)  # a missing or foreign folder is refused before JAX starts
     runs = _api.runs()
     loaded = runs.load(run)
-    evaluation = runs.evaluate_run(loaded, episodes=episodes, seed=seed)
-    summary = {"run_dir": str(run), "env": loaded.config.env, "algo": loaded.config.algo, "eval": evaluation,
-               "optimal": evaluation["optimal"], "random": evaluation["random"]}
+    with _api.phase("evaluate"):
+        evaluation = runs.evaluate_run(loaded, episodes=episodes, seed=seed)
+    summary = stamp({"run_dir": str(run), "env": loaded.config.env, "algo": loaded.config.algo, "eval": evaluation,
+                     "optimal": evaluation["optimal"], "random": evaluation["random"]})
     if as_json:
         return emit_json(summary)
     console.print(results_table(summary, f"{loaded.config.env}: {run}"))
 
 
 @friendly
+@timed
 def optimal_command(
     env: str = typer.Argument(..., help="A tabular environment id, e.g. Taxi-v4 or FrozenLake8x8-v1."),
     gamma: float = typer.Option(0.99, help="Discount for value iteration, in (0, 1]."),
@@ -88,6 +92,7 @@ def optimal_command(
     solution = _api.solve_optimal(env, gamma, **parse_env_args(env, env_arg))
     data = solution.to_dict()
     data["env"] = env
+    stamp(data)
     if as_json:
         return emit_json(data)
     table = Table(title=f"{env}: value iteration at gamma {gamma}", title_justify="left")

@@ -21,6 +21,7 @@ from qlearn.cli.env_args import parse_env_args
 from qlearn.cli.job import run_training
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
 from qlearn.cli.results import print_timing, results_table
+from qlearn.cli.timing import profile_parameter, timed
 from qlearn.errors import QlearnError
 
 TRAIN_HELP = "Train an agent on many seeds at once, then evaluate it beside the random policy and the optimum."
@@ -90,13 +91,14 @@ def train_command():
     env = inspect.Parameter("env", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=str, default=typer.Argument(
         ..., help="Environment id, e.g. Taxi-v4, FrozenLake-v1, CliffWalking-v1, CartPole-v1."))
     as_json = _option("as_json", typer.Option(False, "--json", help=JSON_HELP), bool)
-    parameters = [env, *(o.parameter for o in shared), *run_parameters(), *(o.parameter for o in deep), as_json]
+    parameters = [env, *(o.parameter for o in shared), *run_parameters(), *(o.parameter for o in deep), as_json,
+                  profile_parameter()]
 
     def train(env: str, **values):
         return train_job(env, shared, deep, values)
 
     train.__doc__ = TRAIN_HELP
-    return typer_command(friendly(train), parameters, "train")
+    return typer_command(friendly(timed(train)), parameters, "train")
 
 
 def given_values(options: list[ConfigOption], values: dict[str, Any]) -> dict[str, Any]:
@@ -149,6 +151,7 @@ def config_from_flags(env: str, shared: list[ConfigOption], deep: list[ConfigOpt
 
 
 @friendly
+@timed
 def quickstart_command(
     out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/)."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),

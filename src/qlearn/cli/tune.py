@@ -17,6 +17,7 @@ import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
+from qlearn.cli.timing import profile_parameter, stamp, timed
 from qlearn.cli.train import DEEP_TRAIN_FIELDS, NOT_TRAIN_OPTIONS, given_values
 
 TUNE_HELP = "Search hyperparameters over many seeds; rank configs by IQM with 95% intervals; save every trial."
@@ -80,13 +81,13 @@ def tune_command():
     extra_grid = inspect.Parameter("extra_grid", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=list[str],
                                    default=typer.Argument(None, metavar="[NAME=VALUES]...",
                                                           help="More axes after the first --grid: gamma=0.6,0.9,0.99."))
-    parameters = [env, extra_grid, *search_parameters(), *(o.parameter for o in fixed)]
+    parameters = [env, extra_grid, *search_parameters(), *(o.parameter for o in fixed), profile_parameter()]
 
     def tune(env: str, extra_grid: Optional[list[str]], **values):
         return tune_job(env, list(values.pop("grid")) + list(extra_grid or []), fixed, values)
 
     tune.__doc__ = TUNE_HELP
-    return typer_command(friendly(tune), parameters, "tune")
+    return typer_command(friendly(timed(tune)), parameters, "tune")
 
 
 def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], values: dict[str, Any]) -> None:
@@ -102,7 +103,7 @@ def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], values: dict[
                          backend=values["backend"], out=values["out"], overwrite=values["overwrite"],
                          address=values["address"], trials_per_task=values["trials_per_task"], track=values["track"],
                          env_kwargs=parse_env_args(env, values["env_arg"]), **settings)
-    data = result.to_dict()
+    data = stamp(result.to_dict())
     if values["as_json"]:
         return emit_json(data)
     console.print(trials_table(data))

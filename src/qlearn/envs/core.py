@@ -325,8 +325,17 @@ class TabularEnv(NativeEnv):
 
     @property
     def default_params(self) -> TabularParams:
-        """The params the env was made with: its table and `spec.max_steps`."""
-        return tabular_params(self._table, self.spec.max_steps)
+        """The params the env was made with: its table and `spec.max_steps`.
+
+        Made once and kept (while the table and time limit are the same objects and value):
+        building them runs a dozen small array programs, a third of a second on Taxi, and a
+        training job reads them several times.
+        """
+        made = self.__dict__.get("_made_params")
+        if made is None or made[0] is not self._table or made[1] != self.spec.max_steps:
+            made = (self._table, self.spec.max_steps, tabular_params(self._table, self.spec.max_steps))
+            self._made_params = made
+        return made[2]
 
     def transition_table(self, params: TabularParams | None = None) -> TransitionTable:
         """The MDP as arrays (`P[s, a, k]`, ...), equal to Gymnasium's `env.unwrapped.P`."""

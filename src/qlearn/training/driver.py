@@ -8,6 +8,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn import timings
 from qlearn.training.build import prepare, resolve_config
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
 from qlearn.training.config import TrainConfig
@@ -69,8 +70,10 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
         seconds = time.perf_counter() - started
         result.lanes = lanes
         result.train_seconds += seconds
+        timings.add("train", seconds)  # the chunk program is compiled already: no compiling in it
         result.chunk_log.append(chunk_entry(stats, done, seconds))
-        result.stopped_early = summarise(result)
+        with timings.phase("evaluate"):  # a deep agent's greedy evaluations during training
+            result.stopped_early = summarise(result)
         if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
             break
     return result

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn import timings
 from qlearn.agents.base import Transition
 from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
@@ -210,10 +211,11 @@ def train_host_deep(config, env, points, agents, kind, on_chunk: Callable | None
     try:
         while lane_active(run, config.episodes, config.steps).any():
             started = time.perf_counter()
-            for _ in range(per_chunk):
-                if not lane_active(run, config.episodes, config.steps).any():
-                    break
-                iteration(run, host_step, agent, config.episodes, config.steps)
+            with timings.phase("train"):  # its first steps compile the agent's functions: apart
+                for _ in range(per_chunk):
+                    if not lane_active(run, config.episodes, config.steps).any():
+                        break
+                    iteration(run, host_step, agent, config.episodes, config.steps)
             seconds = time.perf_counter() - started
             result.train_seconds += seconds
             result.lanes = as_lanes(run, agent.num_envs)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn import timings
 from qlearn.agents.base import Transition
 from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
@@ -54,11 +55,12 @@ def train_host(config, env, points, agents, kind, on_chunk: Callable | None = No
     while done_count.min() < episodes:
         started = time.perf_counter()
         before = states
-        for _ in range(config.chunk_steps):
-            if done_count.min() >= episodes:
-                break
-            states, obs, actions = _host_step(envs, agents[0], batch, states, obs, actions, rng, metrics,
-                                              done_count, running, episodes)
+        with timings.phase("train"):  # its first steps compile the batched agent functions: apart
+            for _ in range(config.chunk_steps):
+                if done_count.min() >= episodes:
+                    break
+                states, obs, actions = _host_step(envs, agents[0], batch, states, obs, actions, rng, metrics,
+                                                  done_count, running, episodes)
         seconds = time.perf_counter() - started
         result.train_seconds += seconds
         result.lanes = _as_lanes(states, obs, actions, running, metrics)

@@ -44,6 +44,9 @@ class RunSummary:
         random: the random policy's numbers (as in `eval`).
         extras: the agent kind's own keys (a deep run's budget, preset, best evaluation return,
             solved step and seconds) and a tuning trial's "tune", placed as summary.json has them.
+        timings: where the call's wall clock went (`qlearn.timings.Stopwatch.timings`: import,
+            compile, trace, train, evaluate, save, other, total seconds and cache_warm); in
+            summary.json, written while saving, `save` and `total` are None.
     """
 
     env: str
@@ -62,14 +65,18 @@ class RunSummary:
     optimal: dict[str, Any] | None
     random: dict[str, Any] | None
     extras: dict[str, Any] = dataclasses.field(default_factory=dict)
+    timings: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form, in summary.json's key order (the evaluation as a plain dict)."""
         evaluation = self.eval.to_dict() if hasattr(self.eval, "to_dict") else self.eval
         names = ("env", "algo", "seeds", "episodes", "grid_points", "env_steps", "compile_seconds", "train_seconds",
                  "steps_per_second", "wall_seconds", "stopped_early", "run_dir")
-        return {**{name: getattr(self, name) for name in names}, "eval": evaluation, **self.extras,
-                "optimal": self.optimal, "random": self.random}
+        out = {**{name: getattr(self, name) for name in names}, "eval": evaluation, **self.extras,
+               "optimal": self.optimal, "random": self.random}
+        if self.timings is not None:
+            out["timings"] = self.timings
+        return out
 
 
 def run_summary(result, run_dir: Path, evaluation, wall_seconds: float,
@@ -196,11 +203,15 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
     Raises:
         RunInterrupted: on Ctrl-C, once every finished chunk is saved (its `run_dir` resumes).
     """
-    import qlearn.runs as runs
-    import qlearn.trackers as trackers
-    from qlearn.evaluation import evaluate
-    from qlearn.training.build import prepare, resolve_config
-    from qlearn.training.driver import train
+    from qlearn import timings
+
+    stopwatch = timings.Stopwatch()
+    with timings.phase("import"):  # the library, the first time a process trains
+        import qlearn.runs as runs
+        import qlearn.trackers as trackers
+        from qlearn.evaluation import evaluate
+        from qlearn.training.build import prepare, resolve_config
+        from qlearn.training.driver import train
 
     started = time.perf_counter()
     trackers.check(track)
@@ -249,9 +260,13 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
                     bar.stop()
         if ctrl_c.interrupted:
             raise KeyboardInterrupt
-        evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
+        with timings.phase("evaluate"):
+            evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
         summary = run_summary(result, run_dir, evaluation, time.perf_counter() - started)
-        runs.save_result(result, run_dir, summary.to_dict())
+        with timings.phase("save"):
+            saving = {**stopwatch.timings(), "save": None, "total": None}  # the file cannot time its own writing
+            runs.save_result(result, run_dir, dataclasses.replace(summary, timings=saving).to_dict())
+        summary = dataclasses.replace(summary, timings=stopwatch.timings())
     except KeyboardInterrupt:
         if "result" in latest:
             runs.save_checkpoint(latest["result"], run_dir)

@@ -16,6 +16,10 @@ trial (`trial-000/`, ...): the lanes of that config sliced out of the grid's res
 chunk log are those of the whole program it was trained in (`summary.json` says how many trials
 shared it).
 
+Trials of one shape lower to the same program (their hyperparameters are inputs, not constants),
+so Optuna's and Ray's trials after the first load it from qlearn's compilation cache
+(`qlearn.cache`, on by default; `QLEARN_NO_CACHE=1` turns it off) instead of compiling it again.
+
 A search space maps GRID_PARAMS names to a list of values (a grid axis, or categorical choices
 for random/Optuna search) or a `Range` (`"0.05:1.0"`, `"0.01:1.0:log"`), sampled by random search
 and Optuna.
@@ -28,10 +32,10 @@ scores and ranking), `search` (`tune` itself).
 from qlearn.tune.search import BACKENDS, tune
 from qlearn.tune.space import LIMITS, Range, grid_points, parse_grid, parse_space_value, random_points, validate_space
 from qlearn.tune.trials import METRICS, Trial, TuneResult, iqm_with_ci, rank, score_trial, seed_scores
-from qlearn.tune.vmap import (enable_compile_cache, evaluate_points, recent_return, run_points, save_trial,
-                              train_points, trial_result, trial_summary)
+from qlearn.tune.vmap import (evaluate_points, recent_return, run_points, save_trial, train_points, trial_result,
+                              trial_summary)
 
-__all__ = ["BACKENDS", "LIMITS", "METRICS", "Range", "Trial", "TuneResult", "enable_compile_cache", "evaluate_points",
+__all__ = ["BACKENDS", "LIMITS", "METRICS", "Range", "Trial", "TuneResult", "evaluate_points",
            "grid_points", "iqm_with_ci", "parse_grid", "parse_space_value", "random_points", "rank", "recent_return",
            "run_points", "save_trial", "score_trial", "seed_scores", "train_points", "trial_result", "trial_summary",
            "tune", "validate_space"]

@@ -28,7 +28,7 @@ from qlearn.errors import QlearnError
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
 from qlearn.tune.space import Range
 from qlearn.tune.trials import METRICS, Trial, score_trial
-from qlearn.tune.vmap import enable_compile_cache, evaluate_points, run_points, save_trial, train_points, trial_result
+from qlearn.tune.vmap import evaluate_points, run_points, save_trial, train_points, trial_result
 
 
 # Optuna prunes between chunks; shorter chunks give the pruner more points to compare.
@@ -118,7 +118,6 @@ def _ray_batch(config_dict: dict, points: list[dict], metric: str, eval_episodes
     path = None if root is None else Path(root)
     if path is not None:
         path.mkdir(parents=True, exist_ok=True)
-        enable_compile_cache(path / ".compile-cache")
     trials = run_points(config, points, metric, eval_episodes, path, first_number=first_number)
     return trials, socket.gethostname()
 

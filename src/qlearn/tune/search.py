@@ -11,7 +11,7 @@ from qlearn.errors import QlearnError
 from qlearn.training.config import GRID_PARAMS, TrainConfig, validate
 from qlearn.tune.space import Range, grid_points, random_points, validate_space
 from qlearn.tune.trials import METRICS, TuneResult, rank
-from qlearn.tune.vmap import enable_compile_cache, run_points
+from qlearn.tune.vmap import run_points
 
 
 BACKENDS = ("vmap", "optuna", "ray")
@@ -87,7 +87,6 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
 
         root = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}"),
                                     overwrite)
-    enable_compile_cache(None if root is None else root / ".compile-cache")
     tracker = None
     if track is not None:
         from qlearn.trackers import compose, make_tracker

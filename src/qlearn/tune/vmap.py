@@ -10,6 +10,7 @@ from typing import Any, Callable
 import jax
 import numpy as np
 
+from qlearn.timings import phase
 from qlearn.training.config import GRID_PARAMS, TrainConfig
 from qlearn.training.driver import train
 from qlearn.training.lanes import recent_mean_return
@@ -100,12 +101,14 @@ def run_points(config: TrainConfig, points: list[dict[str, float]], metric: str,
                root: Path | None, first_number: int = 0, on_chunk: Callable | None = None) -> list[Trial]:
     """Train `points` x seeds in one program, score, and save each trial (when `root`)."""
     results = train_points(config, points, on_chunk=on_chunk)
-    evaluations = evaluate_points(results, eval_episodes, seed=config.seed + 1)
+    with phase("evaluate"):
+        evaluations = evaluate_points(results, eval_episodes, seed=config.seed + 1)
     trials = []
     for p, (point, evaluation) in enumerate(zip(points, evaluations)):
         trial = score_trial(first_number + p, point, evaluation, metric)
         if root is not None:
-            save_trial(trial_result(results, p), evaluation, trial, root, len(points), metric)
+            with phase("save"):
+                save_trial(trial_result(results, p), evaluation, trial, root, len(points), metric)
         trials.append(trial)
     return trials
 
@@ -114,21 +117,6 @@ def train_points(config: TrainConfig, points: list[dict[str, float]], on_chunk: 
     """One `train` call over exactly these configs (a grid's product, or random samples)."""
     base = {name: getattr(config, name) for name in GRID_PARAMS}
     return train(config, points=[{**base, **point} for point in points], on_chunk=on_chunk)
-
-
-# -- the entry point -------------------------------------------------------------------------------
-def enable_compile_cache(path: Path | None) -> None:
-    """Keep compiled programs on disk, so trials of the same shape (Optuna, Ray) compile once.
-
-    A trial's hyperparameters are inputs of the compiled program, not constants, so every trial of
-    a search lowers to the same program; without the cache each would compile it again (~5-10 s
-    on Taxi). A cache directory the user set already is kept.
-    """
-    if path is None or jax.config.jax_compilation_cache_dir:
-        return
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 def recent_return(result: TrainResult, lanes: slice | None = None) -> float:
