@@ -11,9 +11,11 @@ In one process:
 (c) Optuna: 16 TPE trials of 8 seeds (one program per trial; median pruning on);
 (d) Ray: the 16 configs as Ray tasks of vmapped batches on a local Ray instance.
 
-(a) runs before anything turns on the on-disk compile cache that (b)-(d) use (`tune` enables it;
-it is what makes Optuna/Ray trials after the first cheap to compile). `--sequential N` times only
-N of the 128 single runs, spread evenly over the grid, and extrapolates linearly (printed as such).
+(a) runs in a subprocess of its own with `QLEARN_NO_CACHE=1`: qlearn's compilation cache is on by
+default, and without that every single run after the first would load its program from the cache,
+which is not what a user running 128 fresh programs of 128 shapes pays (the cache is what makes
+Optuna/Ray trials after the first cheap to compile, in (c) and (d)). `--sequential N` times only N of
+the 128 single runs, spread evenly over the grid, and extrapolates linearly (printed as such).
 
     python benchmarks/tune_speed.py [--episodes 5000] [--sequential 128] [--repeats 1] [--json]
 """
@@ -23,7 +25,10 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -53,6 +58,14 @@ def sequential(episodes: int, limit: int) -> dict:
             "wall_seconds": wall * total / len(runs), "extrapolated": len(runs) < total}
 
 
+def sequential_uncached(episodes: int, limit: int) -> dict:
+    """`sequential` in a fresh process with qlearn's compilation cache off (an honest baseline)."""
+    env = {**os.environ, "QLEARN_NO_CACHE": "1"}
+    done = subprocess.run([sys.executable, __file__, "--sequential-only", "--episodes", str(episodes),
+                           "--sequential", str(limit)], env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout)
+
+
 def tuned(backend: str, episodes: int, root: Path, **kwargs) -> dict:
     from qlearn.tune import tune
 
@@ -71,9 +84,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="repeats of the vmap run (median reported)")
     parser.add_argument("--skip", nargs="*", default=[], choices=["optuna", "ray"])
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--sequential-only", action="store_true", help=argparse.SUPPRESS)  # leg (a)'s process
     args = parser.parse_args()
+    if args.sequential_only:
+        print(json.dumps(sequential(args.episodes, args.sequential)))
+        return
     report = {"episodes": args.episodes, "grid": {"alpha": ALPHAS, "gamma": GAMMAS}, "seeds": SEEDS}
-    report["sequential"] = sequential(args.episodes, args.sequential)
+    report["sequential"] = sequential_uncached(args.episodes, args.sequential)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         walls = [tuned("vmap", args.episodes, root) for _ in range(args.repeats)]
