@@ -23,7 +23,7 @@ SMALL = dict(env="FrozenLake-v1", episodes=150, seeds=2, gamma=0.9, epsilon=0.1,
              chunk_steps=256)
 # The keys summary.json and `qlearn train --json` have always had (cli._summary before qlearn.run).
 SUMMARY_KEYS = ["env", "algo", "seeds", "episodes", "grid_points", "env_steps", "compile_seconds", "train_seconds",
-                "steps_per_second", "wall_seconds", "stopped_early", "run_dir", "eval", "optimal", "random"]
+                "steps_per_second", "wall_seconds", "stopped_early", "run_dir", "eval", "optimal", "random", "timings"]
 DEEP_SUMMARY_KEYS = ["steps", "preset", "best_eval_return", "solved_step", "solved_seconds"]
 # The evaluation report's keys (evaluation.evaluate_states before the EvaluationReport dataclass).
 EVAL_KEYS = ["episodes", "mean_return", "success_rate", "mean_length", "mean_penalties", "per_seed_mean_return",
@@ -42,7 +42,12 @@ def test_summary_keys_are_todays(small_run):
     summary = small_run.summary.to_dict()
     assert list(summary) == SUMMARY_KEYS
     assert list(summary["eval"]) == EVAL_KEYS
-    assert json.loads((small_run.path / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    saved = json.loads((small_run.path / "summary.json").read_text())
+    # summary.json is written while saving, so its timings stop before the save; the rest is the same
+    in_file, final = saved.pop("timings"), summary.pop("timings")
+    assert list(in_file) == list(final) and in_file["save"] is None and in_file["total"] is None
+    assert in_file["train"] == final["train"] and in_file["evaluate"] == final["evaluate"]
+    assert saved == json.loads(json.dumps(summary))
     assert summary["run_dir"] == str(small_run.path) and summary["grid_points"] == 1
     assert summary["env_steps"] == small_run.result.env_steps > 150 * 2  # every episode takes a step or more
 
@@ -56,7 +61,7 @@ def test_a_deep_summary_adds_the_deep_keys_after_eval():
                          compile_seconds=1.0, train_seconds=2.0, steps_per_second=1000.0, wall_seconds=4.0,
                          stopped_early=False, run_dir="r", eval={"episodes": 0}, optimal=None, random=None,
                          extras=extras).to_dict()
-    assert list(summary) == SUMMARY_KEYS[:13] + DEEP_SUMMARY_KEYS + SUMMARY_KEYS[13:]
+    assert list(summary) == SUMMARY_KEYS[:13] + DEEP_SUMMARY_KEYS + SUMMARY_KEYS[13:-1]  # no timings given: none
     assert summary["solved_step"] == [-1, 512] and summary["solved_seconds"] == [None, 3.5]
     assert summary["best_eval_return"] == [10.0, 20.0] and summary["steps"] == 1000
 

@@ -33,7 +33,7 @@ def friendly(command):
 
 
 def _json_default(value):
-    """numpy (and JAX) scalars and arrays, tuples and paths as JSON values."""
+    """numpy (and JAX) scalars and arrays, tuples, paths and reports (`to_dict()`) as JSON values."""
     import numpy as np
 
     if isinstance(value, np.integer):
@@ -46,6 +46,8 @@ def _json_default(value):
         return np.asarray(value).tolist()
     if hasattr(value, "__fspath__"):
         return str(value)
+    if hasattr(value, "to_dict"):  # a report dataclass (EvaluationReport): its JSON form
+        return value.to_dict()
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
