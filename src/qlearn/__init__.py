@@ -7,6 +7,9 @@ random baseline and the true optimum beside every result.
 import importlib as _importlib
 import os as _os
 import sys as _sys
+import time as _time
+
+IMPORTED_AT = _time.perf_counter()  # when qlearn started: `qlearn.timings` without /proc
 
 
 def _use_every_cpu_core() -> None:
