@@ -145,3 +145,13 @@ def test_cli_refuses_mixed_envs_and_empty_folders(trained, tmp_path):
     (tmp_path / "empty").mkdir()
     assert_refused(cli("compare", tmp_path / "empty", trained("taxi_200")), "no run.json")
     assert_refused(cli("compare", tmp_path / "missing"), "is not a folder")
+
+
+def test_a_non_finite_exact_return_is_one_sentence(tmp_path):
+    """A greedy policy that loops forever without a time limit has exact return -inf: `qlearn compare`
+    says so in one sentence with the fix, instead of a ValueError traceback from the statistics."""
+    a = fake_run(tmp_path / "a", [-13.0, -13.0, float("-inf")], env_id="CliffWalking-v1")
+    b = fake_run(tmp_path / "b", [-13.0, -15.0, -13.0], env_id="CliffWalking-v1")
+    with pytest.raises(QlearnError, match="not finite"):
+        compare([a, b])
+    assert_refused(cli("compare", a, b), "not finite", "max_episode_steps")

@@ -120,7 +120,14 @@ def _per_seed(evaluation: dict, metric: str, path: Path) -> tuple[np.ndarray, st
     for field in fields:
         values = evaluation.get(field)
         if values:
-            return np.asarray(values, dtype=float), field
+            scores = np.asarray([np.nan if v is None else v for v in values], dtype=float)
+            if not np.all(np.isfinite(scores)):
+                # e.g. an exact return of -inf: a greedy policy that loops forever with no time limit
+                raise QlearnError(f"{path}/summary.json has per-seed {metric} values that are not finite "
+                                  f"({field}: {values}); a greedy policy that never ends an episode has no "
+                                  "finite exact return: train with a time limit, e.g. --env-arg "
+                                  "max_episode_steps=200.")
+            return scores, field
     raise QlearnError(f"{path}/summary.json has no per-seed {metric} ({' or '.join(fields)}); "
                       "evaluate it with `qlearn eval` first.")
 
