@@ -61,14 +61,15 @@ class TrainingDiverged(_DetailedError):
 
 
 class RunInterrupted(QlearnError):
-    """Training stopped by Ctrl-C; every finished chunk is saved in `run_dir` (resume it from there).
+    """Training stopped by Ctrl-C; its sentence says what is on disk (`qlearn.interrupts`): every
+    finished chunk saved in `run_dir` (resume it from there), or nothing yet.
 
     Attributes:
-        run_dir: the run folder holding the last checkpoint.
+        run_dir: the run folder (holding the last checkpoint, if any was saved).
         env: the env id of the run (for the `qlearn train ENV --resume RUN_DIR` hint).
     """
 
-    def __init__(self, run_dir, env: str):
+    def __init__(self, run_dir, env: str, message: str | None = None):
         self.run_dir, self.env = run_dir, env
-        super().__init__(f"Interrupted; every finished chunk is saved. Carry on with: qlearn train {env} "
+        super().__init__(message or f"Interrupted; every finished chunk is saved. Carry on with: qlearn train {env} "
                          f"--resume {run_dir}")

@@ -62,6 +62,25 @@ def list_runs(root: Path) -> RunListing:
     return RunListing(rows, broken)
 
 
+def read_record(path: Path) -> dict[str, Any]:
+    """run.json of the run folder `path`, or one sentence for a missing, damaged or foreign folder
+    (read through `qlearn.safe_files`: size, UTF-8, JSON, depth and type checked)."""
+    from qlearn.errors import QlearnError
+    from qlearn.safe_files import read_json
+
+    path = Path(path)
+    if not path.is_dir():
+        raise QlearnError(f"{path} is not a folder; give the path of a run folder (see `qlearn runs`).")
+    record_path = path / RUN_RECORD
+    if not record_path.is_file():
+        raise QlearnError(f"{path} is not a qlearn run folder (it has no {RUN_RECORD}); see `qlearn runs` for runs.")
+    record = read_json(record_path, max_bytes=MAX_JSON_BYTES, what="run record", expect=dict,
+                       hint="the run folder is damaged")
+    if record.get("kind") != "qlearn-run" or not isinstance(record.get("config"), dict):
+        raise QlearnError(f"{record_path} is not a qlearn run record; was this folder written by qlearn?")
+    return record
+
+
 class _Broken(Exception):
     """Why one folder cannot be listed (a phrase)."""
 

@@ -15,7 +15,9 @@
 
 Every file is written atomically (a temporary file in the same folder, then a rename), so a run
 killed at any moment leaves the previous version of each file whole. No pickles: arrays are .npy /
-.npz, everything else JSON or CSV, so pandas and numpy open a run without qlearn.
+.npz, everything else JSON or CSV, so pandas and numpy open a run without qlearn. Every file is
+read back through `qlearn.safe_files` (checked before it is allocated): a damaged one is one
+sentence naming it.
 """
 
 from __future__ import annotations
@@ -31,15 +33,16 @@ from typing import Any, Callable
 import numpy as np
 
 from qlearn.errors import QlearnError
-# The atomic writers' old home was this module; they live in qlearn.files now.
-from qlearn.files import atomic_write as _atomic_write  # noqa: F401
-from qlearn.files import json_default as _json_default  # noqa: F401
-from qlearn.files import write_json, write_npy, write_npz  # noqa: F401
+from qlearn.files import write_json, write_npy, write_npz  # noqa: F401  (their old home was here)
+from qlearn.run_listing import read_record  # noqa: F401  (the one reader of run.json)
+from qlearn.storage import atomic_write
 from qlearn.training.config import TrainConfig, points_to_json
 
 RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
 DEEP_FILES = ("params_best.msgpack", "params_final.msgpack", "network.json")
+# metrics.csv's columns that every run has (grid hyperparameters that vary come after "seed").
+METRICS_KEYS = ("point", "seed", "episode", "return", "length")
 
 
 # -- the folder ------------------------------------------------------------------------------------
@@ -55,7 +58,11 @@ def default_run_dir(config: TrainConfig, root: Path = DEFAULT_ROOT, prefix: str 
 
 
 def prepare_run_dir(path: Path, overwrite: bool = False) -> Path:
-    """Create the run folder; refuse a non-empty existing one unless `overwrite`."""
+    """Create a tuning job's folder; refuse a non-empty existing one unless `overwrite`.
+
+    Training runs open their folder with `qlearn.run_folder.open_for_writing` (a lock, and an
+    overwrite that keeps the old run until the new one has finished); the tune package still
+    calls this (MERGE: move it to open_for_writing too)."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise QlearnError(f"{path} is a file, not a folder; give --out a folder path.")
@@ -110,28 +117,34 @@ def run_record(result, status: str) -> dict[str, Any]:
 
 
 def save_checkpoint(result, path: Path) -> None:
-    """Write checkpoint.npz (every leaf of the lanes) and run.json with status "running"."""
-    import jax
+    """Write checkpoint.npz (everything the run's future depends on, `qlearn.training.checkpoints`),
+    then run.json with status "running"."""
+    from qlearn.training import checkpoints
 
-    leaves = jax.tree.leaves(result.lanes)
-    write_npz(path / "checkpoint.npz", {f"leaf_{i:03d}": np.asarray(leaf) for i, leaf in enumerate(leaves)})
+    checkpoints.write(result, path)
     write_json(path / "run.json", run_record(result, "running"))
 
 
-def save_result(result, path: Path, summary: dict[str, Any] | None, status: str = "finished") -> None:
-    """Write the finished run: metrics.csv, the agent's state (its kind's files), summary.json, then
-    run.json last."""
+def save_result(result, path: Path, summary: dict[str, Any] | None, status: str = "finished",
+                checkpoint: bool = True) -> None:
+    """Write the finished run: the checkpoint first (`checkpoint=False`: it is on disk already),
+    then metrics.csv, the agent's state (its kind's files) and summary.json, then run.json last
+    (a run is never called finished with a file missing; `qlearn.storage.write_checkpoint_first`)."""
+    from qlearn.storage import write_checkpoint_first
+    from qlearn.training import checkpoints
     from qlearn.training.kinds import kind_of
 
-    frame = result.metrics_frame()
-    for name, value in _lane_hyper_columns(result).items():
-        frame.insert(2, name, np.asarray(value)[frame["point"] * result.config.seeds + frame["seed"]])
-    _atomic_write(path / "metrics.csv", lambda f: frame.to_csv(f, index=False))
-    kind_of(result.config).save_state(result, path)
+    def write_metrics():
+        frame = result.metrics_frame()
+        for name, value in _lane_hyper_columns(result).items():
+            frame.insert(2, name, np.asarray(value)[frame["point"] * result.config.seeds + frame["seed"]])
+        atomic_write(path / "metrics.csv", lambda f: frame.to_csv(f, index=False))
+
+    others = [write_metrics, lambda: kind_of(result.config).save_state(result, path)]
     if summary is not None:
-        write_json(path / "summary.json", summary)
-    save_checkpoint(result, path)
-    write_json(path / "run.json", run_record(result, status))
+        others.append(lambda: write_json(path / "summary.json", summary))
+    write_checkpoint_first(path, (lambda: checkpoints.write(result, path)) if checkpoint else (lambda: None),
+                           others, lambda: write_json(path / "run.json", run_record(result, status)))
 
 
 def _lane_hyper_columns(result) -> dict[str, list]:
@@ -143,23 +156,6 @@ def _lane_hyper_columns(result) -> dict[str, list]:
 
 
 # -- reading back ---------------------------------------------------------------------------------
-def read_record(path: Path) -> dict[str, Any]:
-    """run.json of `path`, or a one-sentence error for a missing, corrupt or foreign folder."""
-    path = Path(path)
-    if not path.is_dir():
-        raise QlearnError(f"{path} is not a folder; give the path of a run folder (see `qlearn runs`).")
-    record_path = path / "run.json"
-    if not record_path.is_file():
-        raise QlearnError(f"{path} is not a qlearn run folder (it has no run.json); see `qlearn runs` for runs.")
-    try:
-        record = json.loads(record_path.read_text())
-    except (OSError, ValueError) as error:
-        raise QlearnError(f"{record_path} is unreadable ({error}); the run folder is damaged.") from None
-    if not isinstance(record, dict) or record.get("kind") != "qlearn-run" or "config" not in record:
-        raise QlearnError(f"{record_path} is not a qlearn run record; was this folder written by qlearn?")
-    return record
-
-
 @dataclasses.dataclass
 class LoadedRun:
     """A run read back from disk, ready to act on a plain Gymnasium env.
@@ -230,10 +226,10 @@ class LoadedRun:
         return int(self._greedy(self.agent_states, lane, obs, u))
 
     def metrics(self):
-        """metrics.csv as a pandas DataFrame."""
-        import pandas as pd
+        """metrics.csv as a pandas DataFrame (checked: its columns there, and numbers)."""
+        from qlearn.safe_files import read_csv
 
-        return pd.read_csv(self.path / "metrics.csv")
+        return read_csv(self.path / "metrics.csv", columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
 
 
 def load(path, network=None, params: str = "best") -> LoadedRun:
@@ -257,35 +253,39 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
         kind = kind_of(config)
         network = kind.saved_network(path) if network is None else network
         env, points, agents = prepare(config, network=network)
-    except (TypeError, KeyError) as error:
-        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({error}).") from None
-    summary_path = path / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    except QlearnError:
+        raise
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({type(error).__name__}: "
+                          f"{str(error)[:200]}).") from None
+    summary = read_summary(path)
     template = initial_agent_states(config, env, agents, kind.compile_init)
     states, qtable, params_file = kind.load_state(path, template, agents, env, params)
     return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
                      agents=agents, agent_states=states, qtable=qtable, params_file=params_file)
 
 
-def load_checkpoint(path: Path, config: TrainConfig, env, agents):
-    """The lanes saved in checkpoint.npz, in the structure of a fresh run of `config`."""
-    import jax
-    import jax.numpy as jnp
+def read_summary(path: Path) -> dict[str, Any] | None:
+    """summary.json of the run folder `path` (None when the run has none yet), checked."""
+    from qlearn.safe_files import read_json
 
+    summary_path = Path(path) / "summary.json"
+    if not summary_path.exists():
+        return None
+    return read_json(summary_path, what="run summary", expect=dict, hint="the run folder is damaged")
+
+
+def load_checkpoint(path: Path, config: TrainConfig, env, agents, record: dict[str, Any] | None = None):
+    """The `qlearn.training.checkpoints.Progress` saved in checkpoint.npz, checked against a fresh run
+    of `config` (`record`: run.json, whose chunk log an older checkpoint lacks)."""
+    from qlearn.training import checkpoints
     from qlearn.training.kinds import kind_of
     from qlearn.training.lanes import initial_lanes
 
-    template = initial_lanes(config, env, agents, kind_of(config))
-    treedef = jax.tree.structure(template)
-    try:
-        with np.load(Path(path) / "checkpoint.npz", allow_pickle=False) as data:
-            leaves = [data[f"leaf_{i:03d}"] for i in range(len(data.files))]
-    except (OSError, ValueError, KeyError) as error:
-        raise QlearnError(f"{path}/checkpoint.npz is unreadable ({error}); the run cannot be resumed.") from None
-    expected = jax.tree.leaves(template)
-    if len(leaves) != len(expected) or any(a.shape != b.shape for a, b in zip(leaves, expected)):
-        raise QlearnError(f"{path}/checkpoint.npz does not match the run's config; it cannot be resumed.")
-    return jax.tree.unflatten(treedef, [jnp.asarray(leaf) for leaf in leaves])
+    kind = kind_of(config)
+    template = initial_lanes(config, env, agents, kind)
+    params = kind.checked_parts(template.agent).get("parameters")
+    return checkpoints.read(path, template, params, (record or {}).get("chunks"))
 
 
 def evaluate_run(run, episodes: int = 1000, seed: int = 0):
@@ -297,29 +297,11 @@ def evaluate_run(run, episodes: int = 1000, seed: int = 0):
 
 
 def list_runs(root=DEFAULT_ROOT) -> list[dict[str, Any]]:
-    """One dict per run folder under `root` (newest first), skipping folders that are not runs."""
-    root = Path(root)
-    rows = []
-    for path in sorted(root.glob("*/run.json")) if root.is_dir() else []:
-        try:
-            record = read_record(path.parent)
-        except QlearnError:
-            continue
-        summary_path = path.parent / "summary.json"
-        summary = {}
-        if summary_path.is_file():
-            try:
-                summary = json.loads(summary_path.read_text())
-            except ValueError:
-                summary = {}
-        config = record["config"]
-        rows.append({"run_dir": str(path.parent), "env": config.get("env"), "algo": config.get("algo"),
-                     "seeds": config.get("seeds"), "episodes": config.get("episodes"),
-                     "status": record.get("status"), "created": record.get("created"),
-                     "mean_return": summary.get("eval", {}).get("mean_return"),
-                     "modified": path.stat().st_mtime})
-    rows.sort(key=lambda r: r["modified"], reverse=True)
-    return rows
+    """One dict per run folder under `root` (newest first); broken folders are left out
+    (`qlearn.run_listing.list_runs` names them)."""
+    from qlearn.run_listing import list_runs as listing
+
+    return listing(Path(root)).rows
 
 
 class Checkpointer:

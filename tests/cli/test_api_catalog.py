@@ -48,7 +48,7 @@ def test_run_records_are_read_and_listed_as_the_library_does(tmp_path):
     run_folder(tmp_path, "c", "{not json")
     run_folder(tmp_path, "d", {"kind": "other"})
     (tmp_path / "e").mkdir()
-    drop = [{k: v for k, v in row.items() if k != "modified"} for row in _api.list_runs(tmp_path)]
+    drop = [{k: v for k, v in row.items() if k != "modified"} for row in _api.list_runs(tmp_path).rows]
     assert drop == [{k: v for k, v in row.items() if k != "modified"} for row in runs.list_runs(tmp_path)]
     assert {row["run_dir"][-1] for row in drop} == {"a", "b"}
     for name in ("c", "d", "e", "missing"):

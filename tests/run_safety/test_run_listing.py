@@ -52,13 +52,12 @@ def test_one_broken_run_json_is_named_and_the_others_are_listed(tmp_path, case):
     assert reason in listing.broken[0]
 
 
-def test_todays_list_runs_fails_on_the_same_folder(tmp_path):
-    """The failure this replaces: one config that is not an object hides every run."""
+def test_runs_list_runs_lists_the_others_of_the_same_folder(tmp_path):
+    """The failure this replaces: one config that is not an object hid every run (AttributeError)."""
     write_run(tmp_path, "good", mtime=1_000)
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "run.json").write_text('{"kind": "qlearn-run", "config": ["Taxi-v4"]}')
-    with pytest.raises(AttributeError):  # (drop these two lines once runs.list_runs is this one)
-        runs.list_runs(tmp_path)
+    assert [row["env"] for row in runs.list_runs(tmp_path)] == ["Taxi-v4"]
     assert [row["env"] for row in list_runs(tmp_path).rows] == ["Taxi-v4"]
 
 

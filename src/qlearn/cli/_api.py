@@ -13,7 +13,6 @@ and run-record modules import no JAX.
 from __future__ import annotations
 
 import difflib
-import json
 from pathlib import Path
 from typing import Any
 
@@ -133,45 +132,17 @@ def check_env_id(env_id: str) -> None:
 
 
 def read_record(path: Path) -> dict[str, Any]:
-    """run.json of `path`, or a one-sentence error for a missing, corrupt or foreign folder (runs.read_record)."""
-    path = Path(path)
-    if not path.is_dir():
-        raise QlearnError(f"{path} is not a folder; give the path of a run folder (see `qlearn runs`).")
-    record_path = path / "run.json"
-    if not record_path.is_file():
-        raise QlearnError(f"{path} is not a qlearn run folder (it has no run.json); see `qlearn runs` for runs.")
-    try:
-        record = json.loads(record_path.read_text())
-    except (OSError, ValueError) as error:
-        raise QlearnError(f"{record_path} is unreadable ({error}); the run folder is damaged.") from None
-    if not isinstance(record, dict) or record.get("kind") != "qlearn-run" or "config" not in record:
-        raise QlearnError(f"{record_path} is not a qlearn run record; was this folder written by qlearn?")
-    return record
+    """run.json of `path`, or a one-sentence error for a missing, corrupt or foreign folder (jax-free)."""
+    from qlearn.run_listing import read_record as read
+
+    return read(path)
 
 
-def list_runs(root: Path) -> list[dict[str, Any]]:
-    """One dict per run folder under `root`, newest first, skipping folders that are not runs (runs.list_runs)."""
-    root = Path(root)
-    rows = []
-    for path in sorted(root.glob("*/run.json")) if root.is_dir() else []:
-        try:
-            record = read_record(path.parent)
-        except QlearnError:
-            continue
-        summary = {}
-        if (path.parent / "summary.json").is_file():
-            try:
-                summary = json.loads((path.parent / "summary.json").read_text())
-            except ValueError:
-                summary = {}
-        config = record["config"]
-        rows.append({"run_dir": str(path.parent), "env": config.get("env"), "algo": config.get("algo"),
-                     "seeds": config.get("seeds"), "episodes": config.get("episodes"),
-                     "status": record.get("status"), "created": record.get("created"),
-                     "mean_return": summary.get("eval", {}).get("mean_return"),
-                     "modified": path.stat().st_mtime})
-    rows.sort(key=lambda r: r["modified"], reverse=True)
-    return rows
+def list_runs(root: Path):
+    """The runs under `root`, newest first, and a sentence per broken folder (`RunListing`, jax-free)."""
+    from qlearn.run_listing import list_runs as listing
+
+    return listing(Path(root))
 
 
 def check_settings(values: dict[str, Any]) -> None:

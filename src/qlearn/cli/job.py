@@ -1,6 +1,7 @@
 """One training job as `qlearn train` and `qlearn quickstart` run it: a call of `qlearn.run`
 (run folder, checkpoints, resume, Ctrl-C, trackers, evaluation, summary), whose interrupt error
-becomes today's sentence and exit status 130.
+becomes its sentence (what is on disk) and exit status 130; a divergence or a full disk is a
+QlearnError like any bad input (one sentence, status 2).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: in
         out = _api.runs().default_run_dir(config, prefix=prefix)
     try:
         run = _api.training().run(config, out=out, resume=resume, track=track, progress=not as_json,
-                                  overwrite=overwrite)
+                                  overwrite=overwrite, ctrl_c_exits=True)
     except RunInterrupted as interrupted:
         errors.print(str(interrupted))
         raise typer.Exit(130) from None

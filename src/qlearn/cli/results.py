@@ -12,7 +12,7 @@ import typer
 from rich.table import Table
 
 import qlearn.cli._api as _api
-from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
+from qlearn.cli.common import JSON_HELP, console, emit_json, errors, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
 from qlearn.errors import QlearnError
 
@@ -108,8 +108,11 @@ def runs_command(
     root: Path = typer.Option(Path("runs"), help="Folder holding run folders."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
-    """List the saved runs, newest first."""
-    rows = _api.list_runs(root)
+    """List the saved runs, newest first (a damaged run folder is named on stderr, the rest listed)."""
+    listing = _api.list_runs(root)
+    for problem in listing.broken:
+        errors.print(problem, highlight=False, soft_wrap=True, markup=False)
+    rows = listing.rows
     if as_json:
         return emit_json([{k: v for k, v in row.items() if k != "modified"} for row in rows])
     if not rows:

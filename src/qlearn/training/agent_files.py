@@ -21,7 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.files import atomic_write, write_json, write_npy
+from qlearn.files import write_json, write_npy
+from qlearn.safe_files import read_json, read_msgpack, read_npy
+from qlearn.storage import atomic_write
 
 
 # -- tabular ---------------------------------------------------------------------------------------
@@ -39,14 +41,11 @@ def load_qtables(path: Path, template, agents, env, params: str = "best"):
     del agents, env, params
     if not (path / "qtable.npy").is_file():
         raise QlearnError(f"{path} has no qtable.npy; the run did not finish (resume it with --resume).")
-    try:
-        qtable = np.load(path / "qtable.npy", allow_pickle=False)
-        q = np.load(path / "qtable_a.npy") if template.q2 is not None else qtable
-        q2 = np.load(path / "qtable_b.npy") if template.q2 is not None else None
-    except (OSError, ValueError) as error:
-        raise QlearnError(f"The Q-table in {path} is unreadable ({error}).") from None
-    if q.shape != template.q.shape:
-        raise QlearnError(f"qtable.npy in {path} has shape {q.shape}, the config needs {template.q.shape}.")
+    shape = tuple(template.q.shape)
+    read = lambda name: read_npy(path / name, dtype_kinds="f", shape=shape, finite=True, what="Q-table")  # noqa: E731
+    qtable = read("qtable.npy")
+    q = read("qtable_a.npy") if template.q2 is not None else qtable
+    q2 = read("qtable_b.npy") if template.q2 is not None else None
     states = template.replace(q=jnp.asarray(q), q2=None if q2 is None else jnp.asarray(q2))
     return states, qtable, None
 
@@ -103,25 +102,34 @@ def saved_network(path: Path):
     info_path = path / "network.json"
     if not info_path.is_file():
         raise QlearnError(f"{path} has no network.json; the run did not finish (resume it with --resume).")
-    info = json.loads(info_path.read_text())
+    info = read_json(info_path, max_bytes=1 << 20, what="network description", expect=dict)
     described = info.get("network")
     if described is None:
         raise QlearnError(f"{path} trained a network of the user's own; pass it again: qlearn.load(path, network=...).")
-    return build_network(described["n_actions"], described.get("hidden", ()), described.get("dueling", False),
+    if not _is_network_description(described):
+        raise QlearnError(f"The network description {info_path} does not describe a network qlearn builds (it needs "
+                          "a kind, n_actions and a list of hidden layer sizes, all positive whole numbers); "
+                          "the run folder is damaged.")
+    return build_network(described["n_actions"], tuple(described.get("hidden", ())), described.get("dueling", False),
                          linear=described["kind"] == "linear")
 
 
-def read_params(path: Path, template):
-    """Parameters from a Flax-serialized file, in the structure (and shapes) of `template`."""
-    from flax import serialization
+def _is_network_description(described) -> bool:
+    """Whether network.json's "network" has the types `network_config` writes (sizes are checked
+    against memory when the agent is built)."""
+    def count(value) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 1
 
+    hidden = described.get("hidden", []) if isinstance(described, dict) else None
+    return (isinstance(described, dict) and described.get("kind") in ("linear", "mlp") and count(described.get("n_actions"))
+            and isinstance(hidden, list) and all(count(units) for units in hidden)
+            and isinstance(described.get("dueling", False), bool))
+
+
+def read_params(path: Path, template):
+    """Parameters from a Flax-serialized file, in the structure (and shapes) of `template`, checked
+    (`qlearn.safe_files.read_msgpack`: size, structure, shapes, finite numbers)."""
     if not path.is_file():
         raise QlearnError(f"{path.parent} has no {path.name}; the run did not finish (resume it with --resume).")
-    try:
-        restored = serialization.from_bytes(jax.tree.map(np.asarray, template), path.read_bytes())
-    except (ValueError, KeyError, TypeError) as error:
-        raise QlearnError(f"{path} is unreadable or does not match the run's network ({error}).") from None
-    mismatched = [a.shape != b.shape for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(template))]
-    if any(mismatched):
-        raise QlearnError(f"{path} holds parameters of other shapes than the run's network; was it copied from another run?")
+    restored = read_msgpack(path, template=template, what="parameter file")
     return jax.tree.map(jnp.asarray, restored)

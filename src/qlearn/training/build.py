@@ -7,7 +7,7 @@ from typing import Any
 
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.errors import QlearnError
-from qlearn.training.config import TrainConfig, is_schedule, validate
+from qlearn.training.config import METRIC_COLUMNS, TrainConfig, is_schedule, validate
 from qlearn.training.kinds import kind_of
 
 
@@ -73,8 +73,20 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
             "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
             "(bins), or use a deep Q-network.")
     points = config.grid() if points is None else points
+    check_metrics_memory(config, len(points))
     agents = [agent_for(config, point, spec, network) for point in points]
+    kind_of(config).check_memory(agents, spec, config.seeds * len(points))
     return env, points, agents
+
+
+def check_metrics_memory(config: TrainConfig, n_points: int) -> None:
+    """Refuse, in one sentence, per-episode metrics (seeds x grid points x episodes rows) that
+    cannot fit in memory, before anything is allocated."""
+    from qlearn import limits
+
+    nbytes = limits.metrics_bytes(config.seeds, n_points, config.episodes, len(METRIC_COLUMNS))
+    limits.check_fits(nbytes, f"the per-episode metrics of {config.seeds:,} seeds x {n_points:,} grid points x "
+                              f"{config.episodes:,} episodes", "give fewer --episodes or --seeds")
 
 
 def resolve_config(config: TrainConfig | None, env, overrides: dict[str, Any]) -> TrainConfig:

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.training.build import prepare, resolve_config
+from qlearn.training.checkpoints import Progress
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
 from qlearn.training.config import TrainConfig
 from qlearn.training.greedy_evaluations import native_returns
@@ -17,7 +18,7 @@ from qlearn.training.lanes import Lane, initial_lanes
 from qlearn.training.result import TrainResult
 
 
-def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = None,
+def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lane | None = None,
           chunk_log: list | None = None, on_chunk: Callable | None = None,
           points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult:
     """Train every grid point on every seed in one compiled program.
@@ -26,8 +27,9 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
         config: a `TrainConfig`; keyword `overrides` replace its fields (or build one).
         env: an env object to use instead of making `config.env`, or an env id (which then
             replaces `config.env`, as `train(env="Taxi-v4", episodes=...)` reads).
-        resume: lanes from a checkpoint (`qlearn.runs`) to carry on from.
-        chunk_log: the log of the chunks already run, when resuming.
+        resume: a checkpoint's `Progress` (`qlearn.training.checkpoints.read`) to carry on from,
+            exactly: the run goes on as if it had not stopped; or bare lanes (with `chunk_log`).
+        chunk_log: the log of the chunks already run, when resuming from bare lanes.
         on_chunk: called after each chunk as `on_chunk(result)` with the result so far (for
             progress bars and checkpoints); returning True stops training.
         points: the grid points to train (full dicts of GRID_PARAMS) instead of `config.grid()`,
@@ -45,7 +47,9 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
     if getattr(env, "is_host", False):
         return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
     params = env.default_params
-    lanes = place_lanes(initial_lanes(config, env, agents, kind) if resume is None else resume)
+    if isinstance(resume, Lane):
+        resume = Progress(lanes=resume, chunk_log=list(chunk_log or []))
+    lanes = place_lanes(initial_lanes(config, env, agents, kind) if resume is None else resume.lanes)
     # Made before the chunk program compiles: a deep kind starts compiling its evaluation rollouts
     # in the background here, alongside (see `native_returns`).
     summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
@@ -53,18 +57,18 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
     started = time.perf_counter()
     chunk_steps = kind.chunk_length(config)
     compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
-    result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes,
-                         chunk_log=list(chunk_log or []), compile_seconds=time.perf_counter() - started,
-                         train_seconds=sum(c["seconds"] for c in chunk_log or []))
+    result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes, chunk_log=[],
+                         compile_seconds=time.perf_counter() - started, train_seconds=0.0)
+    if resume is not None:
+        carry_on(result, resume)
     block = kind.block_steps(agents[0])
-    previous, blocks = None, 0
     while not finished(config, result):
         started = time.perf_counter()
         done_before = result.episodes_done
-        blocks = blocks_for_next_chunk(config, done_before, previous, blocks, block,
-                                       np.asarray(result.lanes.agent.step), chunk_steps)
-        previous = done_before
-        lanes, stats = compiled(result.lanes, params, jnp.int32(blocks))
+        result.plan_blocks = blocks_for_next_chunk(config, done_before, result.plan_before, result.plan_blocks, block,
+                                                   np.asarray(result.lanes.agent.step), chunk_steps)
+        result.plan_before = done_before
+        lanes, stats = compiled(result.lanes, params, jnp.int32(result.plan_blocks))
         done = np.asarray(lanes.episodes_done)  # waits for the chunk to finish
         seconds = time.perf_counter() - started
         result.lanes = lanes
@@ -74,6 +78,16 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
         if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
             break
     return result
+
+
+def carry_on(result: TrainResult, progress: Progress) -> None:
+    """Put what a checkpoint saved besides the lanes back into `result` (the lanes are placed)."""
+    result.chunk_log = list(progress.chunk_log)
+    result.train_seconds = sum(chunk["seconds"] for chunk in progress.chunk_log)
+    result.eval_log = list(progress.eval_log)
+    for name in ("best_params", "best_return", "solved_step", "solved_seconds", "eval_key", "plan_before",
+                 "plan_blocks"):
+        setattr(result, name, getattr(progress, name))
 
 
 def finished(config: TrainConfig, result: TrainResult) -> bool:

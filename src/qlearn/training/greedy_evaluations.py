@@ -17,9 +17,18 @@ def solve_threshold(config: TrainConfig, spec) -> float | None:
     return config.target_return if config.target_return is not None else spec.reward_threshold
 
 
+def evaluation_key(config: TrainConfig, key_data=None) -> jax.Array:
+    """The key greedy evaluations during training draw from: `key_data` saved by a checkpoint,
+    or at the start a key of its own, apart from training's."""
+    if key_data is not None:
+        return jax.random.wrap_key_data(jnp.asarray(key_data, jnp.uint32))
+    return jax.random.key(config.seed + 1_000_003)
+
+
 def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
-    """`returns(states [L]) -> [L, solve_episodes]` greedy returns of every lane on a native env:
-    one compiled, vmapped rollout program, on fresh evaluation keys at each call.
+    """`returns(states [L], key) -> ([L, solve_episodes] greedy returns, next key)` of every lane
+    on a native env: one compiled, vmapped rollout program; `key` (`evaluation_key`) is split for
+    each call, and the caller keeps the next one (a checkpoint saves it, so a resume is exact).
 
     The program compiles in a background thread, started here (`states`: lanes' agent states of
     the right shapes): XLA compiles without holding Python's lock, so on a multi-core CPU it
@@ -32,16 +41,14 @@ def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
     episodes = config.solve_episodes
     n_lanes = jax.tree.leaves(states)[0].shape[0]
     lane_returns = jax.jit(jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"]))
-    key = jax.random.key(config.seed + 1_000_003)  # evaluation episodes, apart from training's
-    keys = jax.random.split(key, n_lanes)
+    keys = jax.random.split(evaluation_key(config), n_lanes)
     pool = ThreadPoolExecutor(max_workers=1)
     compiling = pool.submit(lambda: lane_returns.lower(states, keys).compile())
     pool.shutdown(wait=False)  # the thread ends when the compile does
 
-    def returns(states):
-        nonlocal key
+    def returns(states, key):
         key, now = jax.random.split(key)
-        return np.asarray(compiling.result()(states, jax.random.split(now, n_lanes)))
+        return np.asarray(compiling.result()(states, jax.random.split(now, n_lanes))), key
 
     return returns
 
@@ -51,8 +58,9 @@ class GreedyEvaluations:
     kind's `summariser`; call it after each chunk).
 
     After each chunk every lane's greedy policy plays `solve_episodes` episodes (`returns()` makes
-    the evaluation function: the native path's compiled rollouts, or the host path's vector env,
-    made at once so that a compile can start early); a lane's parameters are kept
+    the evaluation function `(states, key) -> (returns, next key)`: the native path's compiled
+    rollouts, or the host path's vector env, made at once so that a compile can start early; the
+    key lives in `result.eval_key`, so a checkpoint holds it); a lane's parameters are kept
     when they beat its best so far; training stops once every lane has been solved at some
     evaluation (its best parameters then are solved ones, whatever later training did to the
     network).
@@ -67,7 +75,9 @@ class GreedyEvaluations:
         """Evaluate every lane, update the result's best/solved records; True when all solved."""
         n_lanes = result.n_lanes
         states = result.lanes.agent
-        mean = np.asarray(self.returns(states)).mean(axis=1)
+        returns, key = self.returns(states, evaluation_key(self.config, result.eval_key))
+        result.eval_key = np.asarray(jax.random.key_data(key))
+        mean = np.asarray(returns).mean(axis=1)
         steps = np.asarray(states.step)
         seconds = time.perf_counter() - self.began
         result.eval_log.append({"step": steps.tolist(), "seconds": seconds, "mean_return": mean.tolist()})

@@ -180,16 +180,15 @@ def as_lanes(run: HostRun, n_envs: int) -> Lane:
 
 
 def host_greedy_returns(config, env, agent) -> Callable:
-    """`returns(states [L]) -> [L, solve_episodes]` greedy returns on fresh seeds at each call
-    (the host twin of `greedy_evaluations.native_returns`); the batched act is compiled once."""
+    """`returns(states [L], key) -> ([L, solve_episodes] greedy returns, next key)` on fresh seeds
+    at each call, drawn from `key` (the host twin of `greedy_evaluations.native_returns`); the
+    batched act is compiled once."""
     act = batched_act(agent, explore=False)
-    calls = 0
 
-    def returns(states):
-        nonlocal calls
-        calls += 1
-        seed = (config.seed + 1_000_003) * 1_000 + calls  # apart from training's seeds
-        return host_rollouts(env, agent, states, config.solve_episodes, seed, act=act)["return"]
+    def returns(states, key):
+        key, now = jax.random.split(key)
+        seed = int(jax.random.randint(now, (), 0, 2**31 - 1))  # Gymnasium's envs take integer seeds
+        return host_rollouts(env, agent, states, config.solve_episodes, seed, act=act)["return"], key
 
     return returns
 

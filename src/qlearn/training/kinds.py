@@ -9,6 +9,7 @@ agent, the random baseline and a deep agent, as one table of hooks chosen once f
     kind.summariser(...)        after each chunk: the early stop (and a deep agent's greedy
                                 evaluations, best parameters and solved records)
     kind.save_state / load_state   the agent on disk: qtable.npy, or params msgpack + network.json
+    kind.checked_parts(...)     the numbers that must stay finite (divergence), by name
 
 No class hierarchy: a kind is a frozen dataclass of functions, so adding one is one more table.
 """
@@ -48,6 +49,12 @@ class AgentKind:
         load_state: `(path, template, agents, env, params) -> (states, qtable, params_file)`.
         saved_network: `(path) -> network or None` the network a saved run needs rebuilt first.
         summary_extras: `(config, result) -> dict` the kind's extra keys in summary.json.
+        checked_parts: `(agent_states [L]) -> {name: pytree [L, ...]}` the numbers that stop
+            training when one is not finite ("Q-values"; a network's "loss" and "parameters",
+            whose "parameters" are also what a deep run keeps the best of).
+        divergence_hint: `(config) -> str` the remedy the divergence sentence ends with.
+        check_memory: `(agents, spec, lanes)` refuses, in one sentence, agents whose `lanes`
+            states cannot fit in memory (a deep agent's replay buffers and networks).
     """
 
     name: str
@@ -66,6 +73,9 @@ class AgentKind:
     load_state: Callable[..., tuple]
     saved_network: Callable[..., Any]
     summary_extras: Callable[..., dict]
+    checked_parts: Callable[[Any], dict]
+    divergence_hint: Callable[[TrainConfig], str]
+    check_memory: Callable[..., None]
 
 
 def _no_fraction(config: TrainConfig) -> float:
@@ -84,6 +94,38 @@ def _no_extras(config: TrainConfig, result) -> dict:
     return {}
 
 
+def _q_values(states) -> dict:
+    return {"Q-values": (states.q, states.q2)}
+
+
+def _nothing_checked(states) -> dict:
+    return {}
+
+
+def _network_numbers(states) -> dict:
+    return {"loss": states.loss, "parameters": states.params}
+
+
+def _no_memory_check(agents, spec, lanes: int) -> None:
+    """A Q-table's size is the env's (checked where the env is made)."""
+
+
+def _network_memory(agents, spec, lanes: int) -> None:
+    from qlearn.agents.memory import check_dqn_memory
+
+    check_dqn_memory(agents[0].config, spec, agents[0].network, lanes=lanes)
+
+
+def _tabular_hint(config: TrainConfig) -> str:
+    return "check the env's rewards, --initial-q and --gamma"
+
+
+def _learning_rate_hint(config: TrainConfig) -> str:
+    from qlearn.divergence import learning_rate_hint
+
+    return learning_rate_hint("--learning-rate", config.dqn_config().learning_rate)
+
+
 def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
     import qlearn.training.agent_files as agent_files
     import qlearn.training.tabular_loop as tabular_loop
@@ -98,7 +140,9 @@ def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
         summariser=target_return_reached, train_host=train_host,
         save_state=agent_files.save_qtables if needs_table else agent_files.save_nothing,
         load_state=agent_files.load_qtables if needs_table else agent_files.load_nothing,
-        saved_network=_no_network, summary_extras=_no_extras)
+        saved_network=_no_network, summary_extras=_no_extras,
+        checked_parts=_q_values if needs_table else _nothing_checked, divergence_hint=_tabular_hint,
+        check_memory=_no_memory_check)
 
 
 def _deep_kind() -> AgentKind:
@@ -114,7 +158,8 @@ def _deep_kind() -> AgentKind:
         make_block=deep_loop.make_block, chunk_length=deep_loop.chunk_length, lane_stats=deep_loop.lane_stats,
         summariser=GreedyEvaluations, train_host=train_host_deep,
         save_state=agent_files.save_network, load_state=agent_files.load_network,
-        saved_network=agent_files.saved_network, summary_extras=deep_loop.summary_extras)
+        saved_network=agent_files.saved_network, summary_extras=deep_loop.summary_extras,
+        checked_parts=_network_numbers, divergence_hint=_learning_rate_hint, check_memory=_network_memory)
 
 
 _KINDS: dict[str, AgentKind] = {}

@@ -31,6 +31,10 @@ class TrainResult:
         solved_seconds: [L] seconds from the start of `train` (compile included) to the
             evaluation at which each lane was first solved; nan if never.
         solved_step: [L] env steps of the lane at that evaluation (-1 if never).
+        eval_key: uint32 key data the next greedy evaluation draws its episodes from (deep
+            agents on native envs; None before the first evaluation).
+        plan_before: [L] episodes done before the last chunk; plan_blocks: the blocks it ran
+            (what the next chunk's length is chosen from, `chunks.blocks_for_next_chunk`).
     """
 
     config: TrainConfig
@@ -47,6 +51,9 @@ class TrainResult:
     best_return: np.ndarray | None = None
     solved_seconds: np.ndarray | None = None
     solved_step: np.ndarray | None = None
+    eval_key: np.ndarray | None = None
+    plan_before: np.ndarray | None = None
+    plan_blocks: int = 0
 
     @property
     def n_lanes(self) -> int:

@@ -5,15 +5,16 @@
 
 It checkpoints after the first chunk and then at most every 5 s, resumes from a checkpoint, logs to
 a tracker, evaluates the greedy policy beside the random baseline and the optimum, and saves the
-run (`qlearn.runs`). Ctrl-C stops after the running chunk (a second Ctrl-C at once), saves every
-finished chunk and raises `qlearn.errors.RunInterrupted`, which names the folder to resume.
+run (`qlearn.runs`). The folder has one writer (`qlearn.run_folder`); Ctrl-C stops after the
+running chunk (a second Ctrl-C at once), saves every finished chunk and raises
+`qlearn.errors.RunInterrupted`, whose sentence says what is on disk (`qlearn.interrupts`); a lane
+whose numbers stop being finite stops the run (`qlearn.divergence`); a full disk keeps the last
+complete checkpoint (`qlearn.storage`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -149,56 +150,79 @@ def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str
     return config if config is not None else TrainConfig.from_dict(runs.read_record(resume)["config"])
 
 
-class _CtrlC:
-    """SIGINT while training: the first asks to stop after the running chunk, a second stops now.
+def _resume_progress(folder: Path, config: TrainConfig, env, agents):
+    """The checkpoint of the run folder `folder` to carry on from (called holding its lock)."""
+    import qlearn.runs as runs
 
-    A KeyboardInterrupt raised at a random point can be swallowed (JAX's GC callbacks ignore it),
-    hence the flag the chunk callback reads. Only the main thread can take signals; elsewhere
-    this does nothing.
-    """
+    record = runs.read_record(folder)
+    if record.get("status") == "finished":
+        raise QlearnError(f"{folder} has already finished; train a new run instead of --resume.")
+    if getattr(env, "is_host", False):
+        raise QlearnError(f"{folder} trained on {config.env} through Gymnasium, whose env state qlearn cannot "
+                          "checkpoint; only runs on native envs resume. Train it again.")
+    if not (folder / "checkpoint.npz").is_file():
+        raise QlearnError(f"{folder} has no checkpoint.npz to resume from; start the run again.")
+    return runs.load_checkpoint(folder, config, env, agents, record)
 
-    def __init__(self):
-        self.interrupted, self.previous = False, None
 
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGINT, self._handle)
-        return self
+def _diverged_check(config: TrainConfig, n_points: int, write) -> Callable:
+    """`check(result)`: raise `TrainingDiverged` when a lane's numbers (its kind's `checked_parts`)
+    stopped being finite; called after each chunk, before it is checkpointed."""
+    from qlearn.divergence import raise_if_diverged
+    from qlearn.training.kinds import kind_of
 
-    def _handle(self, signum, frame):
-        if self.interrupted:
-            raise KeyboardInterrupt
-        self.interrupted = True
+    kind = kind_of(config)
 
-    def __exit__(self, *exc):
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
-        return False
+    def check(result) -> None:
+        states = result.agent_states
+        raise_if_diverged(kind.checked_parts(states), states.step, config.seeds, n_points,
+                          kind.divergence_hint(config), write.checkpoint_kept())
+
+    return check
+
+
+def snapshot(result):
+    """A copy of `result` as it is now, which the training loop's next steps leave alone (it
+    reassigns the lanes and records and appends to the logs), so that a Ctrl-C landing anywhere
+    saves one consistent chunk's state."""
+    return dataclasses.replace(result, chunk_log=list(result.chunk_log), eval_log=list(result.eval_log))
 
 
 def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str | None = None,
-        progress: bool = True, overwrite: bool = False, on_chunk: Callable | None = None, **overrides) -> Run:
+        progress: bool = True, overwrite: bool = False, on_chunk: Callable | None = None,
+        ctrl_c_exits: bool = False, **overrides) -> Run:
     """Train `config` (with `overrides`, as for `qlearn.train`) into a run folder and evaluate it.
 
     Args:
         config: a `TrainConfig`; keyword `overrides` replace its fields (DQNConfig fields too).
         out: the run folder (default: a new `runs/<env>-<algo>-<time>`); an existing non-empty one
-            is refused unless `overwrite`.
-        resume: a run folder to carry on from its last checkpoint (with the config it saved).
+            is refused unless `overwrite`, which trains beside it and replaces it only once the new
+            run has finished (`qlearn.run_folder`). A folder another process writes is refused.
+        resume: a run folder to carry on from its last checkpoint (with the config it saved), to
+            the numbers an uninterrupted run reaches.
         track: "tensorboard" or "mlflow": log every chunk and the summary (`qlearn.trackers`).
         progress: show a progress bar on stderr.
         on_chunk: also called after each chunk as `on_chunk(result)`; True stops training (the
             run is then evaluated and saved as it stands).
+        ctrl_c_exits: the process ends right after (the `qlearn` command): once Ctrl-C has
+            stopped the run, further presses stay ignored (`qlearn.interrupts.CtrlC`).
 
     Returns:
         a `Run` (its folder, summary and result).
 
     Raises:
-        RunInterrupted: on Ctrl-C, once every finished chunk is saved (its `run_dir` resumes).
+        RunInterrupted: on Ctrl-C, once every finished chunk is saved; its sentence says what is
+            on disk (`run_dir` resumes).
+        TrainingDiverged: a lane's loss, parameters or Q-values stopped being finite (the last
+            finite checkpoint is kept).
+        StorageError: the disk is full or the folder unwritable (the last complete checkpoint is kept).
     """
     import qlearn.runs as runs
     import qlearn.trackers as trackers
+    from qlearn.divergence import check_finite_options
     from qlearn.evaluation import evaluate
+    from qlearn.interrupts import CtrlC, settle_interrupted
+    from qlearn.run_folder import open_for_writing
     from qlearn.training.build import prepare, resolve_config
     from qlearn.training.driver import train
 
@@ -209,54 +233,51 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         config = _resume_config(resume, config, overrides)
     else:
         config = resolve_config(config, None, overrides)
+    check_finite_options(config)
     env, points, agents = prepare(config)
-    lanes, chunk_log = None, None
-    if resume is not None:
-        record = runs.read_record(resume)
-        if record.get("status") == "finished":
-            raise QlearnError(f"{resume} has already finished; train a new run instead of --resume.")
-        if getattr(env, "is_host", False):
-            raise QlearnError(f"{resume} trained on {config.env} through Gymnasium, whose env state qlearn cannot "
-                              "checkpoint; only runs on native envs resume. Train it again.")
-        if not (resume / "checkpoint.npz").is_file():
-            raise QlearnError(f"{resume} has no checkpoint.npz to resume from; start the run again.")
-        lanes = runs.load_checkpoint(resume, config, env, agents)
-        chunk_log = record.get("chunks", [])
-        run_dir = resume
-    else:
-        run_dir = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config), overwrite)
-    bar, update = progress_bar(config, progress)
-    checkpointer = runs.Checkpointer(run_dir, every_seconds=CHECKPOINT_SECONDS, progress=update)
-    tracker = trackers.make_tracker(track, run_dir, config.to_dict())
-    chunk_callback = trackers.compose(checkpointer, tracker, on_chunk)
-    latest = {}
-    ctrl_c = _CtrlC()
+    target = resume if resume is not None else Path(out) if out is not None else runs.default_run_dir(config)
+    latest, interrupted = {}, None
+    # Ctrl-C is taken over before the folder is locked, so no press can cut its clean-up short.
+    with CtrlC(exiting=ctrl_c_exits) as ctrl_c, \
+            open_for_writing(target, config.env, overwrite=overwrite, resume=resume is not None) as write:
+        carried = None if resume is None else _resume_progress(write.path, config, env, agents)
+        bar, update = progress_bar(config, progress)
+        checkpointer = runs.Checkpointer(write.path, every_seconds=CHECKPOINT_SECONDS, progress=update)
+        tracker = trackers.make_tracker(track, write.path, config.to_dict())
+        chunk_callback = trackers.compose(checkpointer, tracker, on_chunk)
+        check_diverged = _diverged_check(config, len(points), write)
 
-    def after_chunk(result) -> bool:
-        latest["result"] = result
-        if ctrl_c.interrupted:
-            raise KeyboardInterrupt
-        return chunk_callback(result)
+        def after_chunk(result) -> bool:
+            check_diverged(result)  # before the chunk is checkpointed: the checkpoint stays finite
+            latest["result"] = snapshot(result)
+            ctrl_c.stop_if_requested()
+            with ctrl_c.saving():
+                return chunk_callback(result)
 
-    try:  # Ctrl-C at any point, evaluation included, keeps every finished chunk
-        with ctrl_c:
+        try:  # Ctrl-C at any point, evaluation included, keeps every finished chunk
             if bar:
                 bar.start()
             try:
-                result = train(config, env=env, resume=lanes, chunk_log=chunk_log, on_chunk=after_chunk)
+                result = train(config, env=env, resume=carried, on_chunk=after_chunk)
             finally:
                 if bar:
                     bar.stop()
-        if ctrl_c.interrupted:
-            raise KeyboardInterrupt
-        evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
-        summary = run_summary(result, run_dir, evaluation, time.perf_counter() - started)
-        runs.save_result(result, run_dir, summary.to_dict())
-    except KeyboardInterrupt:
-        if "result" in latest:
-            runs.save_checkpoint(latest["result"], run_dir)
-        raise RunInterrupted(run_dir, config.env) from None
+            ctrl_c.stop_if_requested()
+            with ctrl_c.saving():  # the finished training first: evaluation may fail or be interrupted
+                runs.save_checkpoint(result, write.path)
+            latest.pop("result", None)
+            evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
+            summary = run_summary(result, write.target, evaluation, time.perf_counter() - started)
+            with ctrl_c.saving():
+                runs.save_result(result, write.path, summary.to_dict(), checkpoint=False)
+        except KeyboardInterrupt:
+            with ctrl_c.saving():
+                if "result" in latest:
+                    runs.save_checkpoint(latest["result"], write.path)
+                interrupted = RunInterrupted(write.target, config.env, settle_interrupted(write))
+    if interrupted is not None:
+        raise interrupted
     if tracker is not None:
         tracker.log_summary(summary.to_dict(), step=int(result.episodes_done.min()))
         tracker.close()
-    return Run(path=run_dir, summary=summary, result=result)
+    return Run(path=write.target, summary=summary, result=result)
