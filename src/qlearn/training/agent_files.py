@@ -13,7 +13,6 @@ observations) and the parameter file read (None for a Q-table).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax

@@ -8,6 +8,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn.divergence import check_finite_options
 from qlearn.training.build import prepare, resolve_config
 from qlearn.training.checkpoints import Progress
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
@@ -42,6 +43,7 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
     """
     began = time.perf_counter()
     config = resolve_config(config, env, overrides)
+    check_finite_options(config)  # a NaN or infinite option would train to NaN without a word
     env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     kind = kind_of(config)
     if getattr(env, "is_host", False):
