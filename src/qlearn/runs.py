@@ -226,10 +226,19 @@ class LoadedRun:
         return int(self._greedy(self.agent_states, lane, obs, u))
 
     def metrics(self):
-        """metrics.csv as a pandas DataFrame (checked: its columns there, and numbers)."""
+        """metrics.csv as a pandas DataFrame (checked: its columns there, numbers, one row per episode
+        run.json says was finished)."""
         from qlearn.safe_files import read_csv
 
-        return read_csv(self.path / "metrics.csv", columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
+        path = self.path / "metrics.csv"
+        frame = read_csv(path, columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
+        done = self.record.get("episodes_done")
+        if isinstance(done, list) and all(isinstance(n, int) for n in done):
+            expected = sum(min(n, self.config.episodes) for n in done)
+            if len(frame) != expected:
+                raise QlearnError(f"The metrics file {path} has {len(frame):,} rows, but the run finished "
+                                  f"{expected:,} episodes; it was probably cut short or edited.")
+        return frame
 
 
 def load(path, network=None, params: str = "best") -> LoadedRun:
