@@ -90,8 +90,8 @@ def test_a_diverging_dqn_stops_with_a_sentence_and_keeps_a_finite_checkpoint(tmp
                          dqn=DQNConfig(learning_rate=1e30, learning_starts=1500, hidden=(16,)))
     with pytest.raises(TrainingDiverged) as raised:
         run(config, out=tmp_path / "run", progress=False)
-    message = str(raised.value)
-    assert message.startswith("Seed ") and "diverged by step 2,000" in message
+    message, first = str(raised.value), raised.value.lanes[0]
+    assert first.step > 1500 and message.startswith(f"Seed {first.seed} diverged by step {first.step:,}")
     assert "the last checkpoint with finite numbers is kept" in message and "smaller --learning-rate" in message
     assert len(raised.value.lanes) == 2
     saved = np.load(tmp_path / "run" / "checkpoint.npz")

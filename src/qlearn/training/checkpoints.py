@@ -55,6 +55,8 @@ class Progress:
 
 
 _RECORDS = ("best_params", "best_return", "solved_step", "solved_seconds", "eval_key")
+# TrainResult fields a checkpoint carries besides the lanes and the chunk log.
+CARRIED = ("eval_log", *_RECORDS, "plan_before", "plan_blocks")
 
 
 def progress_of(result) -> Progress:
@@ -63,6 +65,14 @@ def progress_of(result) -> Progress:
     return Progress(lanes=result.lanes, chunk_log=list(result.chunk_log), eval_log=list(result.eval_log),
                     **{name: as_host(getattr(result, name)) for name in _RECORDS},
                     plan_before=result.plan_before, plan_blocks=result.plan_blocks)
+
+
+def carry_on(result, progress: Progress) -> None:
+    """Put what a checkpoint saved besides the lanes back into the `TrainResult` `result`."""
+    result.chunk_log = list(progress.chunk_log)
+    result.train_seconds = sum(chunk["seconds"] for chunk in progress.chunk_log)
+    for name in CARRIED:
+        setattr(result, name, getattr(progress, name))
 
 
 def write(result, folder: Path) -> None:

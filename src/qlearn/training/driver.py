@@ -10,7 +10,7 @@ import numpy as np
 
 from qlearn.divergence import check_finite_options
 from qlearn.training.build import prepare, resolve_config
-from qlearn.training.checkpoints import Progress
+from qlearn.training.checkpoints import Progress, carry_on
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
 from qlearn.training.config import TrainConfig
 from qlearn.training.greedy_evaluations import native_returns
@@ -80,16 +80,6 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
         if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
             break
     return result
-
-
-def carry_on(result: TrainResult, progress: Progress) -> None:
-    """Put what a checkpoint saved besides the lanes back into `result` (the lanes are placed)."""
-    result.chunk_log = list(progress.chunk_log)
-    result.train_seconds = sum(chunk["seconds"] for chunk in progress.chunk_log)
-    result.eval_log = list(progress.eval_log)
-    for name in ("best_params", "best_return", "solved_step", "solved_seconds", "eval_key", "plan_before",
-                 "plan_blocks"):
-        setattr(result, name, getattr(progress, name))
 
 
 def finished(config: TrainConfig, result: TrainResult) -> bool:
