@@ -95,7 +95,9 @@ def test_a_diverging_dqn_stops_with_a_sentence_and_keeps_a_finite_checkpoint(tmp
     assert "the last checkpoint with finite numbers is kept" in message and "smaller --learning-rate" in message
     assert len(raised.value.lanes) == 2
     saved = np.load(tmp_path / "run" / "checkpoint.npz")
-    floats = [saved[name] for name in saved.files if saved[name].dtype.kind == "f"]
+    # (solved_seconds is NaN by design for a lane not solved yet: only the training state counts)
+    floats = [saved[name] for name in saved.files if name.startswith(("lanes.", "best_params."))
+              and saved[name].dtype.kind == "f"]
     assert floats and all(np.all(np.isfinite(leaf)) for leaf in floats)
 
 
