@@ -18,13 +18,16 @@ Conventions shared by every function:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from qlearn.cache import values as cached_values
 from qlearn.envs.core import NO_TIME_LIMIT, TransitionTable
 from qlearn.errors import QlearnError
 
@@ -144,6 +147,71 @@ def greedy_policy(q, atol: float = 0.0) -> np.ndarray:
         raise QlearnError(f"a Q-table of shape {q.shape} is not allowed; greedy_policy needs [S, A].")
     best = q.max(axis=1, keepdims=True)
     return np.argmax(q >= best - atol, axis=1).astype(np.int64)
+
+
+def progressing_greedy_policy(table: TransitionTable, q, atol: float = TIE_TOLERANCE) -> np.ndarray:
+    """Among the greedy actions of `q` [S, A], those that end the episode soonest: [S] int64.
+
+    At gamma=1 many actions can tie: on FrozenLake 8x8 every safe state is worth 1 (the goal is
+    reached with probability 1 eventually), so walking into a wall ties with the best move and
+    the first-index greedy policy can wait forever and score 0. Restricted to the greedy actions
+    (within `atol` of the best), this finds the policy of least expected episode length:
+
+    1. a proper start, by levels (the attractor construction of probabilistic model checking):
+       a greedy action that can end the episode, else one that can reach a lower level;
+    2. policy iteration on the expected steps to the end, which from a proper start stays proper
+       and converges to the quickest one (Bertsekas's stochastic shortest path).
+
+    Every state with a level then ends its episode with probability 1 or reaches a state without
+    one, so the policy attains the values `q` is greedy for. States without a level (no greedy
+    action ever ends an episode) keep the first greedy action.
+    """
+    model = _model(table)
+    q = np.asarray(q, np.float64)
+    greedy = q >= q.max(axis=1, keepdims=True) - atol  # [S, A]
+    policy, level = _proper_start(model, greedy, greedy_policy(q, atol))
+    ending = np.isfinite(level)
+    for _ in range(model.n_states + 1):  # policy iteration ends within a few sweeps; this bounds it
+        steps = _expected_steps(model, policy, ending)
+        # expected steps of each action: 1 + the steps of the states it goes on to (inf: none)
+        after = np.where(model.terminated, 0.0, steps[model.next_state])
+        action_steps = 1.0 + np.where(model.probs > 0, model.probs * after, 0.0).sum(axis=-1)
+        action_steps = np.where(greedy, action_steps, np.inf)
+        current = np.take_along_axis(action_steps, policy[:, None], axis=1)[:, 0]
+        better = ending & (action_steps.min(axis=1) < current - 1e-9 * np.maximum(current, 1.0))
+        if not better.any():
+            break
+        policy[better] = np.argmin(action_steps[better], axis=1)
+    return policy
+
+
+def _proper_start(model: _Model, greedy: np.ndarray, policy: np.ndarray):
+    """(policy [S], level [S]): a greedy action per state that ends the episode or descends a level."""
+    possible = model.probs > 0  # [S, A, K]
+    level = np.full(model.n_states, np.inf)
+    for k in range(1, model.n_states + 1):
+        ends_or_descends = possible & (model.terminated | (level[model.next_state] < k))
+        progress = greedy & ends_or_descends.any(axis=-1) & ~np.isfinite(level)[:, None]  # [S, A]
+        fresh = progress.any(axis=1)
+        if not fresh.any():
+            break
+        policy[fresh] = np.argmax(progress[fresh], axis=1)
+        level[fresh] = k
+    return policy, level
+
+
+def _expected_steps(model: _Model, policy: np.ndarray, ending: np.ndarray) -> np.ndarray:
+    """[S] expected steps to the end of the episode under a deterministic `policy`: a linear
+    solve over the `ending` states (inf elsewhere, and where the policy leaves them)."""
+    chain = _chain(model, np.eye(model.n_actions)[policy])
+    inside = np.flatnonzero(ending)
+    steps = np.full(model.n_states, np.inf)
+    block = chain.continuation[np.ix_(inside, inside)]
+    leaks = chain.continuation[inside].sum(axis=1) - block.sum(axis=1) > 1e-12
+    with np.errstate(all="ignore"):
+        solved = np.linalg.lstsq(np.eye(inside.size) - block, np.ones(inside.size), rcond=None)[0]
+    steps[inside] = np.where(leaks | (solved < 0), np.inf, solved)
+    return steps
 
 
 def value_iteration(
@@ -472,7 +540,8 @@ def solve(
     gamma = _check_gamma(gamma)
     max_steps = _check_max_steps(max_steps)
     q, v = value_iteration(table, gamma)
-    policy = greedy_policy(q, atol=TIE_TOLERANCE)
+    # Below gamma=1 discounting already prefers the quickest of tied routes; at 1 it cannot.
+    policy = progressing_greedy_policy(table, q) if gamma == 1.0 else greedy_policy(q, atol=TIE_TOLERANCE)
     greedy = evaluate_policy(table, policy, max_steps)
     n_states, n_actions = q.shape
     random = evaluate_policy(table, np.full((n_states, n_actions), 1.0 / n_actions), max_steps)
@@ -491,6 +560,23 @@ def solve(
         max_steps=max_steps,
         env_id=env_id,
     )
+
+
+def _check_exact_table(env) -> None:
+    """Raise unless `env` is a native tabular env whose transition table is exact."""
+    spec = getattr(env, "spec", None)
+    env_id = getattr(spec, "id", None)
+    has_table = callable(getattr(env, "transition_table", None))
+    if not (has_table and getattr(spec, "is_tabular", False)):
+        raise QlearnError(
+            f"{env_id or type(env).__name__!r} has no transition table; value iteration needs a "
+            "tabular native env such as Taxi, FrozenLake or CliffWalking made with qlearn.make."
+        )
+    if getattr(env, "table_is_exact", True) is False:
+        raise QlearnError(
+            f"{env_id!r} changes its dynamics in a way its transition table does not hold (Taxi's "
+            "fickle passenger), so its optimum would be wrong; make it without that option."
+        )
 
 
 def optimal(env_or_id, gamma: float = 0.99, **env_kwargs) -> Solution:
@@ -512,17 +598,51 @@ def optimal(env_or_id, gamma: float = 0.99, **env_kwargs) -> Solution:
         )
     else:
         env = env_or_id
-    spec = getattr(env, "spec", None)
-    env_id = getattr(spec, "id", None)
-    has_table = callable(getattr(env, "transition_table", None))
-    if not (has_table and getattr(spec, "is_tabular", False)):
-        raise QlearnError(
-            f"{env_id or type(env).__name__!r} has no transition table; value iteration needs a "
-            "tabular native env such as Taxi, FrozenLake or CliffWalking made with qlearn.make."
-        )
-    if getattr(env, "table_is_exact", True) is False:
-        raise QlearnError(
-            f"{env_id!r} changes its dynamics in a way its transition table does not hold (Taxi's "
-            "fickle passenger), so its optimum would be wrong; make it without that option."
-        )
-    return solve(env.transition_table(), spec.max_steps, gamma, env_id=env_id)
+    _check_exact_table(env)
+    spec = env.spec
+    env_id = spec.id
+    key = {**_env_key(env, with_table=not isinstance(env_or_id, str)), "gamma": gamma}
+    shapes = {"q": (spec.n_states, spec.n_actions), "v": (spec.n_states,), "policy": (spec.n_states,)}
+    solution = cached_values.load_record("optimum", key, Solution, shapes)
+    if solution is None:
+        solution = solve(env.transition_table(), spec.max_steps, gamma, env_id=env_id)
+        cached_values.save_record("optimum", key, solution)
+    return solution
+
+
+def random_policy_value(env) -> PolicyValue:
+    """The uniform random policy's exact `PolicyValue` on a native tabular env (cached on disk).
+
+    The same numbers as `evaluate_policy(env.transition_table(), np.full((S, A), 1 / A),
+    env.spec.max_steps)`, computed once per env and then read from the value cache.
+    """
+    _check_exact_table(env)
+    key = _env_key(env, with_table=True)
+    value = cached_values.load_record("random", key, PolicyValue)
+    if value is None:
+        table = env.transition_table()
+        uniform = np.full((table.n_states, table.n_actions), 1.0 / table.n_actions)
+        value = evaluate_policy(table, uniform, env.spec.max_steps)
+        cached_values.save_record("random", key, value)
+    return value
+
+
+# -- the value cache -------------------------------------------------------------------------
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    """Digest of the code that decides an env's table and its values (this file, envs/): an edit
+    to it makes new keys, so a development checkout never reads what its old code computed."""
+    root = Path(__file__).parent
+    return cached_values.digest_files([root / "mdp.py", *sorted(root.glob("envs/*.py"))])
+
+
+def _env_key(env, with_table: bool) -> dict[str, Any]:
+    """What decides an env's values: its class, id, options and time limit, and the code.
+
+    An env made from an id by `make` is fixed by these alone. An env object may have been built
+    another way (its own map, changed parameters), so `with_table` adds a digest of its table.
+    """
+    spec = env.spec
+    return {"env": spec.id, "env_class": f"{type(env).__module__}.{type(env).__qualname__}",
+            "env_kwargs": spec.kwargs, "max_steps": spec.max_steps, "code": _code_digest(),
+            "table": cached_values.digest_arrays(env.transition_table()) if with_table else None}
