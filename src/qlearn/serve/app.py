@@ -14,25 +14,27 @@ bad field, 429 the key's rate limit.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 from typing import Optional
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from qlearn.errors import QlearnError
 from qlearn.serve import operations
 from qlearn.serve.experiments import parse_config
 from qlearn.serve.keys import RateLimiter, Refused, authorize, bearer, key_hash
-from qlearn.serve.metrics import Metrics
+from qlearn.serve.metrics import Metrics, Middleware
 from qlearn.serve.service import Service
 
 MAX_BATCH = 1000
 DEFAULT_RATE_LIMIT = 1000.0  # requests a second per key, BanditDB's default
 DEFAULT_MAX_BODY = 1 << 20
+HOT_PATHS = ("/v1/experiments/{name}/decisions", "/v1/decisions/{decision_id}/reward")
 
 
 class Strict(BaseModel):
@@ -173,11 +175,15 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         app.post(f"/v1/experiments/{{name}}/{action}", tags=["experiments"],
                  summary=f"{action.capitalize()} an experiment")(change())
 
-    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"])
-    async def decide(name: str, body: DecisionBody, request: Request):
+    # The two hot endpoints read their bodies themselves (pydantic-core parses and checks the JSON
+    # in one step) and answer with ready bytes, skipping FastAPI's dependency solving and its
+    # jsonable_encoder; the OpenAPI page still shows their bodies.
+    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"], openapi_extra=_body_doc(DecisionBody))
+    async def decide(name: str, request: Request):
         await allowed(request, "writer", name)
+        body = _parse(DecisionBody, await request.body())
         answers = await service.submit("decide", name, [(body.decision_id, body.context)])
-        return answers[0]
+        return json_response(answers[0])
 
     @app.post("/v1/experiments/{name}/decisions/batch", tags=["decisions"])
     async def decide_batch(name: str, body: BatchBody, request: Request):
@@ -185,10 +191,11 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         requests = [(d.decision_id, d.context) for d in body.decisions]
         return {"decisions": await service.submit("decide", name, requests)}
 
-    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"])
-    async def reward(decision_id: str, body: RewardBody, request: Request):
+    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
+    async def reward(decision_id: str, request: Request):
         info = await allowed(request, "writer")  # the experiment's own check is the service's
-        return await service.submit("reward", info, decision_id, body.value)
+        body = _parse(RewardBody, await request.body())
+        return json_response(await service.submit("reward", info, decision_id, body.value))
 
     @app.get("/v1/experiments/{name}/log", tags=["experiments"])
     async def export_log(name: str, request: Request, format: str = "csv", rewarded: bool = False):
@@ -208,18 +215,37 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         await allowed(request, "admin", body.experiment)
         return await service.submit("call", operations.create_key, body.role, body.experiment, body.rate_limit)
 
-    app.add_middleware(_Wrap, wrap=metrics.middleware)
+    # Starlette tries routes in order, and FastAPI put its /docs routes first: the hot ones go first.
+    app.router.routes.sort(key=lambda route: getattr(route, "path", "") not in HOT_PATHS)
+    app.add_middleware(Middleware, metrics=metrics)
     return app
 
 
-class _Wrap:
-    """Adapts `Metrics.middleware` (a function of the inner app) to Starlette's middleware stack."""
+def json_response(content, status: int = 200) -> Response:
+    """`content` as JSON bytes (orjson when installed: several times faster than json)."""
+    return Response(_dumps(content), status, media_type="application/json")
 
-    def __init__(self, app, wrap):
-        self.asgi = wrap(app)
 
-    async def __call__(self, scope, receive, send):
-        await self.asgi(scope, receive, send)
+def _dumps(content) -> bytes:
+    try:
+        import orjson
+    except ImportError:
+        return json.dumps(content, separators=(",", ":"), allow_nan=False).encode()
+    return orjson.dumps(content)
+
+
+def _parse(model: type[Strict], raw: bytes) -> Strict:
+    """The body as `model` (an empty body is {}), or a 422 naming the first problem."""
+    try:
+        return model.model_validate_json(raw or b"{}")
+    except ValidationError as error:
+        raise Refused(422, _sentence(error.errors()[0])) from None
+
+
+def _body_doc(model: type[Strict], required: bool = False) -> dict:
+    """The OpenAPI requestBody of an endpoint that reads `model` itself."""
+    return {"requestBody": {"required": required,
+                            "content": {"application/json": {"schema": model.model_json_schema()}}}}
 
 
 def app_from_env() -> FastAPI:

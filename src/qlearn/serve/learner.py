@@ -10,7 +10,8 @@ A `Learner` holds a strategy's state and answers two batched calls, each one com
   rewards are committed.
 
 Batches are padded to a few fixed sizes, so a server compiles each program a handful of times,
-not once per batch size. One compiled call costs about 50-200 us of dispatch here; the service
+not once per batch size, and qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
+is imported) keeps them on disk, so a restarted or second server loads them instead. One compiled call costs about 50-200 us of dispatch here; the service
 shares it among every request of a micro-batch.
 """
 
@@ -33,21 +34,6 @@ POLICIES = ("strategy", "uniform", "baseline")
 def bucket(n: int, contextual: bool = False) -> int:
     """The smallest padded size holding n (n <= 1024)."""
     return next(size for size in (CONTEXTUAL_BUCKETS if contextual else BUCKETS) if size >= n)
-
-
-def enable_compile_cache() -> None:
-    """Keep the compiled programs on disk ($QLEARN_SERVE_XLA_CACHE, default ~/.cache/qlearn/xla), so
-    a restarted server, or a second one, loads them instead of compiling again (seconds each for
-    Thompson sampling's exact Beta sampler). A cache directory the user set already is kept."""
-    import os
-    from pathlib import Path
-
-    if jax.config.jax_compilation_cache_dir:
-        return
-    path = Path(os.environ.get("QLEARN_SERVE_XLA_CACHE", Path.home() / ".cache" / "qlearn" / "xla"))
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
 def strategy_of(spec: str, contextual: bool):

@@ -1,13 +1,15 @@
 """Operations: `/metrics` in Prometheus' text format and one debug log line per request.
 
-Request counts and latencies are prometheus_client metrics in the app's own registry (so two apps
-in one process, as in the tests, never share them); decisions and rewards per arm are read at
+Request counts and latencies are kept per app (so two apps in one process, as in the tests, never
+share them) and shown through prometheus_client's text format; decisions and rewards per arm are read at
 scrape time from the counts the service keeps. Metrics are per process: with `--workers N`
 each scrape reaches one worker.
 """
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import logging
 import time
 
@@ -33,18 +35,52 @@ class _ArmCounts:
             yield family
 
 
+class _Requests:
+    """A prometheus_client collector of request counts and latencies, kept as plain numbers.
+
+    prometheus_client's own Counter and Histogram take a lock and look their labels up on every
+    observation; with one event loop per process the middleware needs neither, so it adds to a
+    dict and a bucket list, and the families are built only when `/metrics` is scraped.
+    """
+
+    def __init__(self):
+        self.counts: dict[tuple[str, str, int], int] = {}  # (method, route, status) -> requests
+        self.latency: dict[str, list] = {}  # route -> [per-bucket counts (last: +Inf), sum of seconds]
+
+    def observe(self, method: str, route: str, status: int, seconds: float) -> None:
+        key = (method, route, status)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        entry = self.latency.get(route)
+        if entry is None:
+            entry = self.latency[route] = [[0] * (len(LATENCY_BUCKETS) + 1), 0.0]
+        entry[0][bisect.bisect_left(LATENCY_BUCKETS, seconds)] += 1
+        entry[1] += seconds
+
+    def collect(self):
+        from prometheus_client.core import CounterMetricFamily, HistogramMetricFamily
+
+        requests = CounterMetricFamily("qlearn_serve_requests", "HTTP requests answered.",
+                                       labels=["method", "route", "status"])
+        for (method, route, status), count in sorted(self.counts.items()):
+            requests.add_metric([method, route, str(status)], count)
+        yield requests
+        latency = HistogramMetricFamily("qlearn_serve_request_seconds", "Time to answer a request.", labels=["route"])
+        for route, (buckets, total) in sorted(self.latency.items()):
+            cumulative = list(itertools.accumulate(buckets))
+            edges = [repr(float(edge)) for edge in LATENCY_BUCKETS] + ["+Inf"]
+            latency.add_metric([route], list(zip(edges, cumulative)), total)
+        yield latency
+
+
 class Metrics:
-    """The registry, and an ASGI middleware that counts, times and logs every request and refuses
-    bodies over `max_body` bytes (413) before the app reads them."""
+    """The registry of one app, and the body limit its `Middleware` enforces (413 over `max_body` bytes)."""
 
     def __init__(self, service, max_body: int):
-        from prometheus_client import CollectorRegistry, Counter, Histogram
+        from prometheus_client import CollectorRegistry
 
         self.registry = CollectorRegistry()
-        self.requests = Counter("qlearn_serve_requests", "HTTP requests answered.", ["method", "route", "status"],
-                                registry=self.registry)
-        self.latency = Histogram("qlearn_serve_request_seconds", "Time to answer a request.", ["route"],
-                                 buckets=LATENCY_BUCKETS, registry=self.registry)
+        self.requests = _Requests()
+        self.registry.register(self.requests)
         self.registry.register(_ArmCounts(service))
         self.max_body = max_body
 
@@ -53,50 +89,56 @@ class Metrics:
 
         return generate_latest(self.registry)
 
-    def middleware(self, app):
-        metrics = self
 
-        async def asgi(scope, receive, send):
-            if scope["type"] != "http":
-                return await app(scope, receive, send)
-            started = time.perf_counter()
-            status = [500]
+class Middleware:
+    """Counts, times and (at debug level) logs each request; refuses oversized bodies first.
+    Added with `app.add_middleware(Middleware, metrics=...)`."""
 
-            async def sending(message):
-                if message["type"] == "http.response.start":
-                    status[0] = message["status"]
-                await send(message)
+    def __init__(self, app, metrics: Metrics):
+        self.app, self.metrics = app, metrics
 
-            receive = await metrics._bounded(scope, receive, sending)
-            if receive is not None:
-                await app(scope, receive, sending)
-            route = getattr(scope.get("route"), "path", "unmatched")
-            elapsed = time.perf_counter() - started
-            metrics.requests.labels(scope["method"], route, str(status[0])).inc()
-            metrics.latency.labels(route).observe(elapsed)
-            if log.isEnabledFor(logging.DEBUG):
-                log.debug("%s %s %d %.2f ms", scope["method"], scope["path"], status[0], elapsed * 1e3)
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        started = time.perf_counter()
+        status = [500]
 
-        return asgi
+        async def sending(message):
+            if message["type"] == "http.response.start":
+                status[0] = message["status"]
+            await send(message)
+
+        receive = await self._bounded(scope, receive, sending)
+        if receive is not None:
+            await self.app(scope, receive, sending)
+        route = getattr(scope.get("route"), "path", "unmatched")
+        elapsed = time.perf_counter() - started
+        self.metrics.requests.observe(scope["method"], route, status[0], elapsed)
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("%s %s %d %.2f ms", scope["method"], scope["path"], status[0], elapsed * 1e3)
 
     async def _bounded(self, scope, receive, send):
         """`receive` if the body fits (a chunked body is read here and replayed), else None after a 413."""
-        headers = dict(scope.get("headers") or [])
-        length = headers.get(b"content-length")
+        length, chunked = None, False
+        for name, value in scope.get("headers") or ():
+            if name == b"content-length":
+                length = value
+            elif name == b"transfer-encoding":
+                chunked = value.lower() == b"chunked"
         if length is not None:
-            if not length.isdigit() or int(length) > self.max_body:
-                await _refuse(send, 413, f"the body is {length.decode()} bytes; the limit is {self.max_body:,}.")
+            if not length.isdigit() or int(length) > self.metrics.max_body:
+                await _refuse(send, 413, f"the body is {length.decode()} bytes; the limit is {self.metrics.max_body:,}.")
                 return None
             return receive
-        if headers.get(b"transfer-encoding", b"").lower() != b"chunked":
+        if not chunked:
             return receive
         chunks, size = [], 0
         while True:
             message = await receive()
             chunks.append(message)
             size += len(message.get("body", b""))
-            if size > self.max_body:
-                await _refuse(send, 413, f"the body is over the limit of {self.max_body:,} bytes.")
+            if size > self.metrics.max_body:
+                await _refuse(send, 413, f"the body is over the limit of {self.metrics.max_body:,} bytes.")
                 return None
             if not message.get("more_body", False):
                 break

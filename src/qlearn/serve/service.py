@@ -90,9 +90,6 @@ class Service:
 
     def _run(self) -> None:
         try:
-            from qlearn.serve.learner import enable_compile_cache
-
-            enable_compile_cache()
             self.db = Database(self.url)
             migrate(self.db)
             with self.db.transaction(write=False):
