@@ -1,14 +1,18 @@
 """Load on `qlearn serve` over loopback: wrk, concurrency 64, half decisions and half rewards.
 
-    python benchmarks/serve_load.py [--seconds 10] [--connections 64] [--quick] [--json]
+    python benchmarks/serve_load.py [--seconds 10] [--connections 64] [--repeats 3] [--quick] [--json]
 
-Three servers, one after another, on the same stack (FastAPI on uvicorn, one process):
+Three servers, all started first, on the same stack (FastAPI on uvicorn, one process each):
 (a) a bare endpoint answering both routes with a constant JSON (the HTTP stack's ceiling here),
 (b) `qlearn serve` on SQLite, (c) on a throwaway PostgreSQL cluster. The load is Debian's `wrk`
 with a Lua script: every other request decides (a fresh client decision_id) and the others reward
-decisions made before the run (each once), so no reward waits for a decision in flight. Prints
-requests/s, p50 and p99 latency, errors, the ratios of (b) and (c) to (a), and decisions/s per
-server core beside BanditDB's 2,500 (its 10,000 predictions/s on 4 cores).
+decisions made before the run (each once), so no reward waits for a decision in flight; every
+run has its own decision ids, so none is an idempotent replay. The servers are measured in
+interleaved rounds (`--repeats`, bare then SQLite then PostgreSQL each round), so a machine whose
+load drifts affects them alike; each figure is the median over rounds, and each ratio the median
+of the rounds' ratios. Prints requests/s, p50 and p99 latency, errors, the ratios of (b) and (c)
+to (a), and decisions/s per server core beside BanditDB's 2,500 (its 10,000 predictions/s on 4
+cores).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -36,10 +41,10 @@ local headers = {["Authorization"] = "Bearer %(key)s", ["Content-Type"] = "appli
 request = function()
   counter = counter + 1
   if counter %% 2 == 1 then
-    local body = '{"decision_id":"w' .. tid .. '-' .. counter .. '"}'
+    local body = '{"decision_id":"r%(run)d-w' .. tid .. '-' .. counter .. '"}'
     return wrk.format("POST", "/v1/experiments/%(experiment)s/decisions", headers, body)
   end
-  local slot = tid * %(pool)d + (counter / 2) %% %(pool)d
+  local slot = %(offset)d + tid * %(pool)d + (counter / 2) %% %(pool)d
   return wrk.format("POST", "/v1/decisions/pre-" .. slot .. "/reward", headers, '{"value":' .. (slot %% 3 == 0 and 1 or 0) .. '}')
 end
 """
@@ -102,8 +107,9 @@ def parse_wrk(text: str) -> dict:
     return {"requests_per_second": rps, "p50_ms": p50, "p99_ms": p99, "errors": errors}
 
 
-def run_wrk(url, key, experiment, pool, seconds, connections, threads) -> dict:
-    script = LUA % {"key": key, "experiment": experiment, "pool": pool}
+def run_wrk(url, key, experiment, pool, seconds, connections, threads, run: int = 0) -> dict:
+    """One wrk run; run k rewards the k-th share of the pre-made decisions and decides fresh ids."""
+    script = LUA % {"key": key, "experiment": experiment, "pool": pool, "run": run, "offset": run * pool * threads}
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as handle:
         handle.write(script)
     done = subprocess.run(["wrk", f"-t{threads}", f"-c{connections}", f"-d{seconds}s", "--latency", "-s", handle.name,
@@ -133,7 +139,9 @@ def prepare(url, admin, pool_size):
         assert answer.status_code == 200, answer.text
 
 
-def measure_service(db, args, env, pool) -> dict:
+@contextlib.contextmanager
+def service(db, args, env, pool):
+    """A `qlearn serve` on `db` with an experiment and its pre-made decisions; yields (url, admin key)."""
     from qlearn.serve import operations
     from qlearn.serve.database import Database
     from qlearn.serve.pgtemp import free_port
@@ -149,9 +157,20 @@ def measure_service(db, args, env, pool) -> dict:
     command = [sys.executable, "-m", "qlearn.cli", "serve", "--db", db, "--port", str(port), "--rate-limit", "0",
                "--log-level", "warning"]
     with server(command, env, url):
-        prepare(url, admin, pool * args.threads)
-        run_wrk(url, admin, "bench", pool, 2, args.connections, args.threads)  # warm: compile every batch size
-        return run_wrk(url, admin, "bench", pool, args.seconds, args.connections, args.threads)
+        prepare(url, admin, pool * args.threads * (args.repeats + 1))
+        yield url, admin
+
+
+def summarize(runs: list[dict], bare_runs: list[dict]) -> dict:
+    """Medians over the rounds of one server's runs, and of its per-round ratios to the bare runs."""
+    row = {name: statistics.median(run[name] for run in runs) for name in ("requests_per_second", "p50_ms", "p99_ms")}
+    row["errors"] = sum(run["errors"] for run in runs)
+    row["ratio_rps_to_bare"] = statistics.median(r["requests_per_second"] / b["requests_per_second"]
+                                                 for r, b in zip(runs, bare_runs))
+    row["ratio_p99_to_bare"] = statistics.median(r["p99_ms"] / b["p99_ms"] for r, b in zip(runs, bare_runs))
+    row["decisions_per_second_per_core"] = row["requests_per_second"] / 2  # one server process: one core
+    row["runs"] = runs
+    return row
 
 
 def main() -> None:
@@ -159,6 +178,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=int, default=10)
     parser.add_argument("--connections", type=int, default=64)
     parser.add_argument("--threads", type=int, default=2, help="wrk threads")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; medians are reported")
     parser.add_argument("--quick", action="store_true", help="3-second runs")
     parser.add_argument("--skip-postgresql", action="store_true")
     parser.add_argument("--json", action="store_true")
@@ -171,33 +191,38 @@ def main() -> None:
 
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "QLEARN_CPU_DEVICES": "1"}
     env.pop("XLA_FLAGS", None)
-    # Rewards use each pre-made decision once: enough of them for the longest run at 20,000 requests/s.
-    pool = max(2000, (args.seconds + 2) * 10_000 // args.threads)
-    results = {}
-    with tempfile.TemporaryDirectory() as folder:
+    # Rewards use each pre-made decision once: enough of them for a run at 8,000 requests/s.
+    pool = max(2000, (args.seconds + 1) * 4000 // args.threads)
+    load_before = os.getloadavg()[0]
+    runs: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as folder, contextlib.ExitStack() as stack:
         bare = Path(folder) / "bare_app.py"
         bare.write_text(BARE_APP)
         port = pgtemp.free_port()
-        url = f"http://127.0.0.1:{port}"
-        with server([sys.executable, "-m", "uvicorn", "bare_app:app", "--port", str(port), "--log-level", "warning",
-                     "--no-access-log", "--app-dir", folder], env, url):
-            run_wrk(url, "none", "bench", pool, 2, args.connections, args.threads)
-            results["bare"] = run_wrk(url, "none", "bench", pool, args.seconds, args.connections, args.threads)
-        results["sqlite"] = measure_service(str(Path(folder) / "bench.sqlite"), args, env, pool)
+        targets = {"bare": (f"http://127.0.0.1:{port}", "none")}
+        stack.enter_context(server([sys.executable, "-m", "uvicorn", "bare_app:app", "--port", str(port),
+                                    "--log-level", "warning", "--no-access-log", "--app-dir", folder],
+                                   env, targets["bare"][0]))
+        targets["sqlite"] = stack.enter_context(service(str(Path(folder) / "bench.sqlite"), args, env, pool))
         if not args.skip_postgresql:
-            with pgtemp.temporary_cluster() as base:
-                results["postgresql"] = measure_service(pgtemp.new_database(base), args, env, pool)
-    bare = results["bare"]
-    for name, row in results.items():
-        row["ratio_rps_to_bare"] = row["requests_per_second"] / bare["requests_per_second"]
-        row["ratio_p99_to_bare"] = row["p99_ms"] / bare["p99_ms"]
-        row["decisions_per_second_per_core"] = row["requests_per_second"] / 2  # one server process: one core
-    summary = {"seconds": args.seconds, "connections": args.connections, "cpu_count": os.cpu_count(),
+            base = stack.enter_context(pgtemp.temporary_cluster())
+            targets["postgresql"] = stack.enter_context(service(pgtemp.new_database(base), args, env, pool))
+        for name, (url, key) in targets.items():  # warm: compile every batch size
+            run_wrk(url, key, "bench", pool, 2, args.connections, args.threads, run=0)
+        for repeat in range(1, args.repeats + 1):
+            for name, (url, key) in targets.items():
+                runs.setdefault(name, []).append(
+                    run_wrk(url, key, "bench", pool, args.seconds, args.connections, args.threads, run=repeat))
+    results = {name: summarize(server_runs, runs["bare"]) for name, server_runs in runs.items()}
+    summary = {"seconds": args.seconds, "connections": args.connections, "repeats": args.repeats,
+               "cpu_count": os.cpu_count(), "load_average_before": load_before, "load_average_after": os.getloadavg()[0],
                "banditdb_decisions_per_second_per_core": BANDITDB_PER_CORE, "results": results}
     if args.json:
         print(json.dumps(summary, indent=2))
         return
-    print(f"wrk, {args.connections} connections, {args.seconds} s, half decisions, half rewards; one server process")
+    print(f"wrk, {args.connections} connections, {args.seconds} s x {args.repeats} interleaved rounds (medians), "
+          f"half decisions, half rewards; one server process; load average {load_before:.1f} -> "
+          f"{summary['load_average_after']:.1f} on {os.cpu_count()} cores")
     print(f"{'server':<12}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'errors':>8}{'x bare':>8}{'p99 x bare':>12}"
           f"{'decisions/s/core':>18}")
     for name, row in results.items():

@@ -18,6 +18,7 @@ shares it among every request of a micro-batch.
 from __future__ import annotations
 
 import functools
+import gc
 import secrets
 
 import jax
@@ -34,6 +35,19 @@ POLICIES = ("strategy", "uniform", "baseline")
 def bucket(n: int, contextual: bool = False) -> int:
     """The smallest padded size holding n (n <= 1024)."""
     return next(size for size in (CONTEXTUAL_BUCKETS if contextual else BUCKETS) if size >= n)
+
+
+def settle_heap() -> None:
+    """Move every object alive now (the imported libraries, the compiled programs) out of the
+    garbage collector's sight (`gc.freeze`).
+
+    A server's heap is mostly JAX, FastAPI and pydantic, hundreds of thousands of objects that live
+    as long as the process; each full collection walked them all, a pause of about 0.25 s every
+    few seconds under load that set the p99 latency. Frozen, they are never walked again; what
+    requests allocate is still collected as before. Called after start-up and after an
+    experiment's programs are compiled."""
+    gc.collect()
+    gc.freeze()
 
 
 def strategy_of(spec: str, contextual: bool):

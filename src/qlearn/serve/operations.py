@@ -13,6 +13,7 @@ import numpy as np
 from qlearn.serve import stats
 from qlearn.serve.experiments import ExperimentConfig
 from qlearn.serve.keys import KeyInfo, Refused, check_role, key_hash, new_key
+from qlearn.serve.learner import settle_heap
 
 TRANSITIONS = {"pause": ("active", "paused"), "resume": ("paused", "active"), "stop": (None, "stopped")}
 
@@ -42,6 +43,7 @@ def create_experiment(db, service, config: ExperimentConfig) -> dict:
                    [(experiment_id, a) for a in range(config.n_arms)])
     if service is not None:  # compile its programs now, so the first decision does not wait for them
         service._refresh(ids=[experiment_id])[0].learner.warm()
+        settle_heap()
     return {"name": config.name, "status": "active", "config": config.public()}
 
 

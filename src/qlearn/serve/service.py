@@ -30,7 +30,7 @@ from qlearn.serve import operations
 from qlearn.serve.database import Database, placeholders
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
 from qlearn.serve.keys import KeyInfo, Refused, authorize
-from qlearn.serve.learner import Learner
+from qlearn.serve.learner import Learner, settle_heap
 from qlearn.serve.schema import migrate
 
 MAX_BATCH = 2048
@@ -96,6 +96,7 @@ class Service:
                 for runtime in self._refresh(None):
                     if runtime.status == "active":
                         runtime.learner.warm()
+            settle_heap()
         except BaseException as error:  # reported to start()
             self._failure = error
             self._ready.set()
