@@ -103,6 +103,9 @@ def test_every_error_status_of_every_endpoint(db_url):
                  (create, {"name": "y", "arms": ["a", "b"], "strategy": "ucb1", "mode": "sometimes"}, "mode"),
                  (create, {"name": "y", "arms": ["a", "b"], "strategy": "thompson", "reward_kind": "number",
                            "reward_range": [0, 10]}, "click rates in [0, 1]"),
+                 (create, {"name": "y", "arms": ["a", "b"], "strategy": "ucb1", "min_weight": 0.6}, "[0, 1/2]"),
+                 (create, {"name": "y", "arms": ["a", "b"], "strategy": "ucb1", "min_weight": 0.1, "mode": "ab"},
+                  "bandit only"),
                  (create, {"name": "y", "arms": ["a", "b"], "strategy": "ucb1", "colour": 1}, "'colour' is not known")]
         for path, body, phrase in cases:
             assert phrase in error_of(api.post(path, json=body), 422)
@@ -178,6 +181,24 @@ def test_modes_apprentice_ab_and_burn_in(api):
         served.append(answer["served_by"])
         api.post(f"/v1/decisions/{answer['decision_id']}/reward", "writer", json={"value": 1})
     assert served == ["uniform"] * 5 + ["strategy"] * 3
+
+
+def test_min_weight_serves_every_arm_at_least_its_share(api):
+    """Greedy after one click on one arm would serve only that arm; a minimum weight of 0.2 on 3 arms
+    serves it (1 - 3 * 0.2) * 1 + 0.2 = 0.6 and each other arm 0.2, in propensity and in traffic."""
+    api.experiment("floor", strategy="greedy", min_weight=0.2)
+    first = api.post("/v1/experiments/floor/decisions", "writer", json={}).json()
+    api.post(f"/v1/decisions/{first['decision_id']}/reward", "writer", json={"value": 1})
+    best = first["arm_index"]
+    served = api.post("/v1/experiments/floor/decisions/batch", "writer", json={"decisions": [{}] * 1000}).json()
+    arms = np.array([d["arm_index"] for d in served["decisions"]])
+    propensities = np.array([d["propensity"] for d in served["decisions"]])
+    assert propensities == pytest.approx(np.where(arms == best, 0.6, 0.2))
+    counts = np.bincount(arms, minlength=3)
+    others = np.delete(counts, best)
+    assert (abs(others - 200) < 65).all() and abs(counts[best] - 600) < 80, counts  # 5 standard deviations
+    shown = api.get("/v1/experiments/floor").json()
+    assert shown["arms"][best]["intended_share"] == pytest.approx((1 / 3 + 600) / 1001, abs=1e-6)
 
 
 def test_operations_healthz_metrics_docs(api):

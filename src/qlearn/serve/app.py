@@ -57,6 +57,8 @@ class ExperimentBody(Strict):
     burn_in: int = Field(default=0, description="Rewards learned before the strategy chooses (uniform until then).")
     mode: str = Field(default="bandit", description="bandit, apprentice (always the baseline arm) or ab (equal split).")
     baseline: Optional[str] = Field(default=None, description="The apprentice mode's arm (default: the first).")
+    min_weight: float = Field(default=0.0, description="Bandit mode: each arm gets at least this share of "
+                              "decisions (0 to 1/arms), as GrowthBook's minimum weight.")
 
 
 class DecisionBody(Strict):

@@ -38,6 +38,7 @@ class ExperimentConfig:
         mode: bandit (learn and exploit), apprentice (always the baseline arm, learning anyway) or
             ab (a fixed equal split).
         baseline: the apprentice mode's arm (default: the first).
+        min_weight: in bandit mode, the least share of decisions each arm gets (0 to 1/A).
     """
 
     name: str
@@ -51,6 +52,7 @@ class ExperimentConfig:
     burn_in: int = 0
     mode: str = "bandit"
     baseline: str = ""
+    min_weight: float = 0.0
 
     @property
     def contextual(self) -> bool:
@@ -174,9 +176,15 @@ def parse_config(body: dict) -> ExperimentConfig:
     baseline = str(body.get("baseline", arms[0]))
     if baseline not in arms:
         _refuse(f"baseline {baseline!r} is not one of the arms ({', '.join(arms)}).")
+    min_weight = _finite(body.get("min_weight", 0.0), "min_weight")
+    if not 0.0 <= min_weight <= 1.0 / len(arms):
+        _refuse(f"min_weight must lie in [0, 1/{len(arms)}] (each of {len(arms)} arms at least that share), "
+                f"got {min_weight:g}.")
+    if min_weight > 0 and mode != "bandit":
+        _refuse(f"min_weight applies to mode bandit only; mode {mode} serves a fixed policy.")
     return ExperimentConfig(name=name, arms=arms, strategy=strategy, features=features, reward_kind=kind,
                             reward_range=(low, high), reward_wait_seconds=wait, default_reward=default,
-                            burn_in=burn_in, mode=mode, baseline=baseline)
+                            burn_in=burn_in, mode=mode, baseline=baseline, min_weight=min_weight)
 
 
 def check_reward(value: float, kind: str, reward_range: tuple[float, float]) -> float:

@@ -50,6 +50,21 @@ def settle_heap() -> None:
     gc.freeze()
 
 
+def with_min_weight(arms, probs, min_weight: float, uniforms, uniform_arms) -> tuple[np.ndarray, np.ndarray]:
+    """The strategy's draws mixed with a uniform draw so that every arm gets at least `min_weight`.
+
+    With A arms, each decision takes a uniformly drawn arm with probability A * min_weight (its
+    uniform in [0, 1) below that), else the strategy's arm, so an arm the strategy gave p is served
+    with (1 - A * min_weight) p + min_weight (GrowthBook's minimum weight per arm).
+
+    Args: arms [n] the strategy's arms; probs [n, A] its probabilities; uniforms [n] in [0, 1);
+        uniform_arms [n] arms drawn uniformly. Returns the served arms [n] and probabilities [n, A].
+    """
+    share = min_weight * probs.shape[-1]
+    served = np.where(np.asarray(uniforms) < share, uniform_arms, arms)
+    return served, (1.0 - share) * probs + min_weight
+
+
 def strategy_of(spec: str, contextual: bool):
     """The floor's strategy object for a spec."""
     from qlearn.bandits import contextual as contextual_lib
@@ -118,7 +133,9 @@ class Learner:
         self.state = (self.strategy.init(config.n_arms, self.width) if self.contextual
                       else self.strategy.init(config.n_arms))
         self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
-        self.key = jax.random.key(secrets.randbits(63) if seed is None else seed)
+        seed = secrets.randbits(63) if seed is None else seed
+        self.key = jax.random.key(seed)
+        self.rng = np.random.default_rng(seed)  # the host's draws (the minimum weight's mixing)
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
@@ -157,7 +174,11 @@ class Learner:
                 chosen, p = self._strategy_decide(matrix, count)
             arms.append(np.asarray(chosen)[:count])
             probs.append(np.asarray(p, np.float64)[:count])
-        return np.concatenate(arms), np.concatenate(probs), policy
+        arms, probs = np.concatenate(arms), np.concatenate(probs)
+        if policy == "strategy" and self.config.min_weight > 0:
+            arms, probs = with_min_weight(arms, probs, self.config.min_weight, self.rng.random(n),
+                                          self.rng.integers(0, self.config.n_arms, n))
+        return arms, probs, policy
 
     def _strategy_decide(self, matrix, count):
         select, probs, _ = _programs(self.config.strategy, self.contextual)
