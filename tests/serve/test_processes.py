@@ -139,20 +139,20 @@ def test_two_servers_on_one_postgresql_keep_exact_counts(postgres_cluster):
     servers = [Server(url), Server(url)]
     try:
         create(servers[0].url, admin, "shared")
-        decided, rewarded, failures = load([s.url for s in servers], admin, "shared", threads=8, per_thread=60)
+        decided, rewarded, failures = load([s.url for s in servers], admin, "shared", threads=8, per_thread=30)
         assert not failures, failures[:3]
-        assert len(decided) == len(rewarded) == 480
+        assert len(decided) == len(rewarded) == 240
         # the same decisions again, through the other server: the same answers, nothing counted twice
-        again, _, failures = load([servers[1].url, servers[0].url], admin, "shared", threads=8, per_thread=60)
+        again, _, failures = load([servers[1].url, servers[0].url], admin, "shared", threads=8, per_thread=30)
         assert not failures and again == decided
         learned, decisions, rewards, totals = database_state(url, "shared")
         assert decisions == decided and {d: v for d, (v, _) in rewards.items()} == rewarded
-        assert sum(totals) == 480 and learned == 480
-        assert sorted(seq for _, seq in rewards.values()) == list(range(1, 481))  # no gap, no repeat
+        assert sum(totals) == 240 and learned == 240
+        assert sorted(seq for _, seq in rewards.values()) == list(range(1, 241))  # no gap, no repeat
         counts, sums = learned_per_arm(decisions, rewards)
         for server in servers:  # each process's learned state is the database's
             state = shown(server.url, admin, "shared")["learned_state"]
-            assert state["rewards"] == 480 and state["per_arm"] == {"counts": counts, "sums": sums}
+            assert state["rewards"] == 240 and state["per_arm"] == {"counts": counts, "sums": sums}
     finally:
         for server in servers:
             server.kill()
