@@ -27,14 +27,15 @@ import numpy as np
 
 from qlearn.serve.experiments import ExperimentConfig
 
-BUCKETS = (16, 1024)  # padded batch sizes; a contextual strategy's probs cost per row, so it adds 128
-CONTEXTUAL_BUCKETS = (16, 128, 1024)
+# Padded batch sizes. Under load a micro-batch holds tens of decisions or rewards: padded to 1024
+# they cost 1,024 posterior draws (Thompson) or scan steps each, so the sizes step by 4x.
+BUCKETS = (16, 64, 256, 1024)
 POLICIES = ("strategy", "uniform", "baseline")
 
 
-def bucket(n: int, contextual: bool = False) -> int:
+def bucket(n: int) -> int:
     """The smallest padded size holding n (n <= 1024)."""
-    return next(size for size in (CONTEXTUAL_BUCKETS if contextual else BUCKETS) if size >= n)
+    return next(size for size in BUCKETS if size >= n)
 
 
 def settle_heap() -> None:
@@ -166,7 +167,7 @@ class Learner:
         arms, probs = [], []
         for start in range(0, n, BUCKETS[-1]):
             count = min(BUCKETS[-1], n - start)
-            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count, self.contextual))
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count))
             self.calls += 1
             if policy == "uniform":
                 chosen, p = _uniform_program()(self._arm_counts(), self.key, self.calls, matrix)
@@ -206,7 +207,7 @@ class Learner:
         n = len(arms)
         for start in range(0, n, BUCKETS[-1]):
             count = min(BUCKETS[-1], n - start)
-            size = bucket(count, self.contextual)
+            size = bucket(count)
             padded_arms = np.zeros(size, np.int32)
             padded_arms[:count] = arms[start:start + count]
             padded_rewards = np.zeros(size, np.float32)
@@ -221,11 +222,14 @@ class Learner:
         self.learned += count
 
     def warm(self) -> None:
-        """Compile the smallest batch's programs now (a server does this before it listens)."""
+        """Compile the programs of the two smallest batch sizes now, the ones light and moderate
+        traffic use (a server does this before it listens); larger ones compile when first needed."""
         policy_before = self.calls
-        self.decide(np.zeros((1, len(self.config.features))), 1)
-        self.learned_state(np.zeros(1, np.int32), np.zeros(1), np.zeros((1, len(self.config.features))))
-        self._probs_stamp, self.calls = None, policy_before + 1
+        features = len(self.config.features)
+        for n in (1, BUCKETS[0] + 1):
+            self.decide(np.zeros((n, features)), n)
+            self.learned_state(np.zeros(n, np.int32), np.zeros(n), np.zeros((n, features)))
+        self._probs_stamp, self.calls = None, policy_before + 2
 
     def arm_counts(self) -> dict | None:
         """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""
