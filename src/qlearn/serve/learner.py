@@ -10,13 +10,15 @@ A `Learner` holds a strategy's state and answers two batched calls, each one com
   rewards are committed.
 
 Batches are padded to a few fixed sizes, so a server compiles each program a handful of times,
-not once per batch size. One compiled call costs about 50-200 us of dispatch here; the service
+not once per batch size, and qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
+is imported) keeps them on disk, so a restarted or second server loads them instead. One compiled call costs about 50-200 us of dispatch here; the service
 shares it among every request of a micro-batch.
 """
 
 from __future__ import annotations
 
 import functools
+import gc
 import secrets
 
 import jax
@@ -25,29 +27,43 @@ import numpy as np
 
 from qlearn.serve.experiments import ExperimentConfig
 
-BUCKETS = (16, 1024)  # padded batch sizes; a contextual strategy's probs cost per row, so it adds 128
-CONTEXTUAL_BUCKETS = (16, 128, 1024)
+# Padded batch sizes. Under load a micro-batch holds tens of decisions or rewards: padded to 1024
+# they cost 1,024 posterior draws (Thompson) or scan steps each, so the sizes step by 4x.
+BUCKETS = (16, 64, 256, 1024)
 POLICIES = ("strategy", "uniform", "baseline")
 
 
-def bucket(n: int, contextual: bool = False) -> int:
+def bucket(n: int) -> int:
     """The smallest padded size holding n (n <= 1024)."""
-    return next(size for size in (CONTEXTUAL_BUCKETS if contextual else BUCKETS) if size >= n)
+    return next(size for size in BUCKETS if size >= n)
 
 
-def enable_compile_cache() -> None:
-    """Keep the compiled programs on disk ($QLEARN_SERVE_XLA_CACHE, default ~/.cache/qlearn/xla), so
-    a restarted server, or a second one, loads them instead of compiling again (seconds each for
-    Thompson sampling's exact Beta sampler). A cache directory the user set already is kept."""
-    import os
-    from pathlib import Path
+def settle_heap() -> None:
+    """Move every object alive now (the imported libraries, the compiled programs) out of the
+    garbage collector's sight (`gc.freeze`).
 
-    if jax.config.jax_compilation_cache_dir:
-        return
-    path = Path(os.environ.get("QLEARN_SERVE_XLA_CACHE", Path.home() / ".cache" / "qlearn" / "xla"))
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    A server's heap is mostly JAX, FastAPI and pydantic, hundreds of thousands of objects that live
+    as long as the process; each full collection walked them all, a pause of about 0.25 s every
+    few seconds under load that set the p99 latency. Frozen, they are never walked again; what
+    requests allocate is still collected as before. Called after start-up and after an
+    experiment's programs are compiled."""
+    gc.collect()
+    gc.freeze()
+
+
+def with_min_weight(arms, probs, min_weight: float, uniforms, uniform_arms) -> tuple[np.ndarray, np.ndarray]:
+    """The strategy's draws mixed with a uniform draw so that every arm gets at least `min_weight`.
+
+    With A arms, each decision takes a uniformly drawn arm with probability A * min_weight (its
+    uniform in [0, 1) below that), else the strategy's arm, so an arm the strategy gave p is served
+    with (1 - A * min_weight) p + min_weight (GrowthBook's minimum weight per arm).
+
+    Args: arms [n] the strategy's arms; probs [n, A] its probabilities; uniforms [n] in [0, 1);
+        uniform_arms [n] arms drawn uniformly. Returns the served arms [n] and probabilities [n, A].
+    """
+    share = min_weight * probs.shape[-1]
+    served = np.where(np.asarray(uniforms) < share, uniform_arms, arms)
+    return served, (1.0 - share) * probs + min_weight
 
 
 def strategy_of(spec: str, contextual: bool):
@@ -118,7 +134,9 @@ class Learner:
         self.state = (self.strategy.init(config.n_arms, self.width) if self.contextual
                       else self.strategy.init(config.n_arms))
         self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
-        self.key = jax.random.key(secrets.randbits(63) if seed is None else seed)
+        seed = secrets.randbits(63) if seed is None else seed
+        self.key = jax.random.key(seed)
+        self.rng = np.random.default_rng(seed)  # the host's draws (the minimum weight's mixing)
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
@@ -149,7 +167,7 @@ class Learner:
         arms, probs = [], []
         for start in range(0, n, BUCKETS[-1]):
             count = min(BUCKETS[-1], n - start)
-            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count, self.contextual))
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count))
             self.calls += 1
             if policy == "uniform":
                 chosen, p = _uniform_program()(self._arm_counts(), self.key, self.calls, matrix)
@@ -157,7 +175,11 @@ class Learner:
                 chosen, p = self._strategy_decide(matrix, count)
             arms.append(np.asarray(chosen)[:count])
             probs.append(np.asarray(p, np.float64)[:count])
-        return np.concatenate(arms), np.concatenate(probs), policy
+        arms, probs = np.concatenate(arms), np.concatenate(probs)
+        if policy == "strategy" and self.config.min_weight > 0:
+            arms, probs = with_min_weight(arms, probs, self.config.min_weight, self.rng.random(n),
+                                          self.rng.integers(0, self.config.n_arms, n))
+        return arms, probs, policy
 
     def _strategy_decide(self, matrix, count):
         select, probs, _ = _programs(self.config.strategy, self.contextual)
@@ -185,7 +207,7 @@ class Learner:
         n = len(arms)
         for start in range(0, n, BUCKETS[-1]):
             count = min(BUCKETS[-1], n - start)
-            size = bucket(count, self.contextual)
+            size = bucket(count)
             padded_arms = np.zeros(size, np.int32)
             padded_arms[:count] = arms[start:start + count]
             padded_rewards = np.zeros(size, np.float32)
@@ -200,11 +222,14 @@ class Learner:
         self.learned += count
 
     def warm(self) -> None:
-        """Compile the smallest batch's programs now (a server does this before it listens)."""
+        """Compile the programs of the two smallest batch sizes now, the ones light and moderate
+        traffic use (a server does this before it listens); larger ones compile when first needed."""
         policy_before = self.calls
-        self.decide(np.zeros((1, len(self.config.features))), 1)
-        self.learned_state(np.zeros(1, np.int32), np.zeros(1), np.zeros((1, len(self.config.features))))
-        self._probs_stamp, self.calls = None, policy_before + 1
+        features = len(self.config.features)
+        for n in (1, BUCKETS[0] + 1):
+            self.decide(np.zeros((n, features)), n)
+            self.learned_state(np.zeros(n, np.int32), np.zeros(n), np.zeros((n, features)))
+        self._probs_stamp, self.calls = None, policy_before + 2
 
     def arm_counts(self) -> dict | None:
         """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""
