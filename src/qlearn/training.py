@@ -29,6 +29,7 @@ from flax import struct
 
 from qlearn import deep_step
 from qlearn.agents import ALGOS, DEEP_ALGOS, Transition, make_agent
+from qlearn.agents import dqn as dqn_lib
 from qlearn.agents.dqn import DQNAgent, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
 from qlearn.schedules import Schedule, exponential, linear
@@ -46,7 +47,10 @@ class TrainConfig:
     """Everything that defines a training run (saved as `run.json`).
 
     Numeric hyperparameters may be lists: the run then trains every combination (a grid), each on
-    `seeds` seeds, in one compiled program.
+    `seeds` seeds, in one compiled program. For a deep agent so may the numeric fields of `dqn`
+    (`qlearn.agents.dqn.NUMERIC_FIELDS`: learning_rate, target_update, tau, exploration_fraction,
+    n_step); a list in any other `dqn` field (`hidden=[(32,), (64, 64)]`, `dueling=[False, True]`)
+    is one program per combination, and `train` returns a list of results.
 
     Attributes:
         env: environment id (Gymnasium's ids and older aliases).
@@ -121,6 +125,8 @@ class TrainConfig:
     def grid(self) -> list[dict[str, Any]]:
         """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
         values = {name: getattr(self, name) for name in GRID_PARAMS}
+        if self.is_deep:
+            values.update({name: getattr(self.dqn_config(), name) for name in dqn_lib.NUMERIC_FIELDS})
         listed = [name for name, v in values.items() if isinstance(v, (list, tuple))]
         points = []
         for combo in itertools.product(*(values[name] for name in listed)):
@@ -213,21 +219,23 @@ def epsilon_schedule(config: TrainConfig, point: dict[str, Any]):
         return epsilon
     if point["epsilon_decay"] is not None:
         return exponential(epsilon, point["epsilon_decay"], end=point["epsilon_min"], per="episode")
-    fraction = config.dqn_config().exploration_fraction if config.is_deep else 0.0
+    fraction = point.get("exploration_fraction", config.dqn_config().exploration_fraction) if config.is_deep else 0.0
     if config.steps is not None and fraction > 0:
         return linear(epsilon, point["epsilon_min"], max(1.0, fraction * config.steps))
     return epsilon
 
 
-def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None):
+def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None, n_step_window=None):
     """The agent of one grid point (`spec`: the env's, needed by deep agents; `network`: a user's
-    own Flax module or `KerasQNetwork` instead of the built-in one)."""
+    own Flax module or `KerasQNetwork` instead of the built-in one; `n_step_window`: a deep
+    agent's, the largest n_step of a grid over it, so every point's agent makes the same program)."""
     if config.algo == "random":
         return make_agent("random")
     epsilon = epsilon_schedule(config, point)
     if config.is_deep:
-        return DQNAgent(config=config.dqn_config(), spec=spec, gamma=point["gamma"], epsilon=epsilon,
-                        steps=config.steps, network=network, tie_break=config.tie_break, rule=config.algo)
+        return DQNAgent(config=dqn_lib.point_config(config.dqn_config(), point), spec=spec, gamma=point["gamma"],
+                        epsilon=epsilon, steps=config.steps, network=network, tie_break=config.tie_break,
+                        rule=config.algo, n_step_window=n_step_window)
     return make_agent(
         config.algo, alpha=point["alpha"], gamma=point["gamma"], epsilon=epsilon,
         temperature=point["temperature"], exploration=config.exploration,
@@ -265,15 +273,16 @@ class Lane:
         return self.agent.episode
 
 
-def init_lane(env, agent, params, key: jax.Array, episodes: int, agent_state=None) -> Lane:
-    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made here).
+def init_lane(env, agent, params, key: jax.Array, episodes: int, agent_state=None, numbers=None) -> Lane:
+    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made
+    here, from a deep agent's lane `numbers` when given).
 
     `episodes` is the number of metric rows (the episode budget). A deep agent's lane holds its
     `num_envs` envs side by side (see `qlearn.deep_step`).
     """
     key, reset_key, agent_key, act_key = jax.random.split(key, 4)
     if agent_state is None:
-        agent_state = agent.init(agent_key, env.spec)
+        agent_state = agent.init(agent_key, env.spec) if numbers is None else agent.init(agent_key, env.spec, numbers)
     if getattr(agent, "is_deep", False):
         env_state, obs, action, totals = deep_step.initial_deep_lane_parts(env, agent, params, reset_key)
     else:
@@ -681,7 +690,9 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
             "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
             "(bins), or use a deep Q-network.")
     points = config.grid() if points is None else points
-    agents = [agent_for(config, point, spec, network) for point in points]
+    n_steps = {p.get("n_step", config.dqn_config().n_step) for p in points} if config.is_deep else set()
+    window = max(n_steps) if len(n_steps) > 1 else None  # a grid over n_step: one program, per-lane n
+    agents = [agent_for(config, point, spec, network, window) for point in points]
     return env, points, agents
 
 
@@ -690,6 +701,10 @@ def initial_agent_states(config: TrainConfig, env, agents):
     keys `init_lane` splits off each seed's key."""
     keys = jax.random.split(jax.random.key(config.seed), config.seeds)
     agent_keys = jax.vmap(lambda k: jax.random.split(k, 4)[2])(keys)
+    if getattr(agents[0], "is_deep", False):  # one compiled init for every lane, numbers as inputs
+        init = jax.jit(jax.vmap(lambda k, numbers: agents[0].init(k, env.spec, numbers)))
+        return init(jnp.tile(agent_keys, len(agents)), deep_lane_numbers(config, agents))
+
     def init_all(agent):
         init = jax.vmap(lambda k: agent.init(k, env.spec))
         # A network's init is many small ops: run eagerly each is compiled on its own (seconds).
@@ -702,18 +717,27 @@ def initial_agent_states(config: TrainConfig, env, agents):
         raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
 
 
+def deep_lane_numbers(config: TrainConfig, agents):
+    """[L] the deep agents' numbers (`DQNNumbers`) lane by lane, grid point major."""
+    try:
+        return dqn_lib.stack_numbers(agents, config.seeds)
+    except ValueError as error:
+        raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
+
+
 def initial_lanes(config: TrainConfig, env, agents) -> Lane:
     """Every lane at the start of training: grid point major, seeds as common random numbers."""
     params = env.default_params
     keys = jax.random.split(jax.random.key(config.seed), config.seeds)
-    if getattr(agents[0], "is_deep", False) and len(agents) == 1:
-        # One compile that makes the network and the lanes together (two cost seconds more).
-        start = jax.jit(jax.vmap(lambda k: init_lane(env, agents[0], params, k, config.episodes)))
-        return start(keys)
+    lane_keys = jnp.tile(keys, len(agents))  # grid point major, the same seeds at every point
+    if getattr(agents[0], "is_deep", False):
+        # One compile that makes the networks and the lanes of every grid point together (two
+        # cost seconds more); the points' numbers are its inputs.
+        start = jax.jit(jax.vmap(lambda k, n: init_lane(env, agents[0], params, k, config.episodes, numbers=n)))
+        return start(lane_keys, deep_lane_numbers(config, agents))
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
     agent_states = initial_agent_states(config, env, agents)
-    lane_keys = jnp.tile(keys, len(agents))  # grid point major, the same seeds at every point
     start = jax.jit(jax.vmap(lambda k, s: init_lane(env, agents[0], params, k, config.episodes, s)))
     return start(lane_keys, agent_states)
 
@@ -737,10 +761,18 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Lane | None = 
             [B, *obs_shape] observations to [B, n_actions] values, or a `KerasQNetwork`.
 
     Returns:
-        a `TrainResult`.
+        a `TrainResult`; a list of them, one per combination, when structural `dqn` fields are
+        lists (their lanes cannot stack: each is its own program, run one after another).
     """
     began = time.perf_counter()
     config = resolve_config(config, env, overrides)
+    structures = dqn_lib.structural_grid(config.dqn) if config.is_deep and config.dqn is not None else None
+    if structures is not None:
+        if resume is not None:
+            raise QlearnError("resume continues the lanes of one program, and a list in a structural dqn field "
+                              "makes one program per value; resume each value's run on its own.")
+        return [train(dataclasses.replace(config, dqn=dqn), env=env, on_chunk=on_chunk, points=points,
+                      network=network) for dqn in structures]
     env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     if getattr(env, "is_host", False):
         from qlearn.host import train_host

@@ -24,6 +24,7 @@ no target network and plain SGD (`q_network_config`).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Any
 
 import jax
@@ -41,6 +42,11 @@ from qlearn.schedules import Schedule, as_schedule
 
 LOSSES = ("huber", "mse")
 OPTIMIZERS = ("adam", "sgd")
+# The DQNConfig fields a grid sweeps as array axes: the learning rate, tau, target_update and
+# n_step live in each lane's state (`DQNNumbers`), exploration_fraction in its epsilon schedule, so
+# lanes that differ only in them share one compiled program. Every other field shapes the program
+# (layer sizes, buffer, batch, optimiser, ...): a grid over it is one program per value.
+NUMERIC_FIELDS = ("learning_rate", "target_update", "tau", "exploration_fraction", "n_step")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +162,61 @@ def validate_dqn(config: DQNConfig) -> None:
             raise QlearnError(f"{config.n_step}-step returns need a replay buffer; drop --no-replay or use --n-step 1.")
 
 
+def is_listed(name: str, value) -> bool:
+    """Whether a DQNConfig field's value is a grid axis: a list or tuple of values; for `hidden`
+    (itself a sequence of layer sizes) a list of such sequences."""
+    if name == "hidden":
+        return isinstance(value, (list, tuple)) and any(isinstance(v, (list, tuple)) for v in value)
+    return isinstance(value, (list, tuple))
+
+
+def structural_grid(config: DQNConfig) -> list[DQNConfig] | None:
+    """One config per combination of the structural fields given as lists (the numeric fields'
+    lists are kept: each config is one program's grid), or None when none is a list."""
+    listed = [f.name for f in dataclasses.fields(config)
+              if f.name not in NUMERIC_FIELDS and is_listed(f.name, getattr(config, f.name))]
+    if not listed:
+        return None
+    for name in listed:
+        if not getattr(config, name):
+            raise QlearnError(f"{name} is an empty list; give at least one value.")
+    combos = itertools.product(*(getattr(config, name) for name in listed))
+    as_field = lambda name, v: tuple(v) if name == "hidden" else v  # noqa: E731
+    return [dataclasses.replace(config, **{n: as_field(n, v) for n, v in zip(listed, combo)}) for combo in combos]
+
+
+def point_config(config: DQNConfig, point: dict[str, Any]) -> DQNConfig:
+    """The config of one grid point: the numeric fields as the point gives them (else as they are)."""
+    return dataclasses.replace(config, **{name: point[name] for name in NUMERIC_FIELDS if name in point})
+
+
+@struct.dataclass
+class DQNNumbers:
+    """The numeric hyperparameters of a lane, as arrays ([L] stacked for a grid of lanes).
+
+    Attributes:
+        learning_rate: float32 the optimiser's step size.
+        gamma, epsilon: the discount and exploration rate schedules.
+        target_weights: [2] float32 (tau, 1 - tau): the online and target networks' weights in a
+            target update, each rounded from double precision (see `td.polyak`).
+        target_update: int32 env steps between target updates (0: no target network).
+        n_step: int32 steps summed before bootstrapping (read when the agent has an `n_step_window`).
+    """
+
+    learning_rate: jax.Array
+    gamma: Schedule
+    epsilon: Schedule
+    target_weights: jax.Array
+    target_update: jax.Array
+    n_step: jax.Array
+
+
+def stack_numbers(agents, repeats: int) -> DQNNumbers:
+    """[len(agents) * repeats] the agents' numbers, each repeated `repeats` times in a row (the
+    lanes of a grid: point major, seed minor). Raises ValueError for schedules of unequal kinds."""
+    return jax.tree.map(lambda *xs: jnp.repeat(jnp.stack(xs), repeats, axis=0), *[a.numbers() for a in agents])
+
+
 @struct.dataclass
 class DQNState:
     """Everything a DQN lane learns and counts (a pytree; every number an array).
@@ -167,6 +228,9 @@ class DQNState:
         buffer: the replay buffer ([T, E] rows), or None without replay.
         recent: the latest [E] transitions (what the agent learns from without replay).
         gamma, epsilon: discount and exploration rate schedules.
+        target_weights, target_update, n_step: as in `DQNNumbers`. They, gamma, epsilon and the
+            learning rate (injected into `opt_state`) are the lane's numbers, which the compiled
+            step reads here, so lanes of a grid over them share one program.
         step: int32 env steps taken (all envs of the lane); episode: int32 episodes finished.
         updates: int32 gradient steps taken; target_step: int32 env step of the last target update.
         loss: float32 the latest gradient step's loss.
@@ -180,6 +244,9 @@ class DQNState:
     recent: Transition
     gamma: Schedule
     epsilon: Schedule
+    target_weights: jax.Array
+    target_update: jax.Array
+    n_step: jax.Array
     step: jax.Array
     episode: jax.Array
     updates: jax.Array
@@ -199,6 +266,11 @@ class DQNAgent:
         steps: the step budget the PER beta anneals over (None: beta stays at `per_beta`).
         network: a network with Flax's `init` / `apply` (None: the built-in one of `config`).
         tie_break: greedy ties, "random" or "first".
+        n_step_window: None: every replay sample sums `config.n_step` steps, a static length.
+            A number: each sample gathers this many steps and sums the first `n_step` of its
+            lane's state, so a grid over n_step (the window its largest) is one program. The
+            masking costs a little and changes XLA's fusion (so float results differ in the last
+            bits), hence it is used only for such a grid.
     """
 
     config: DQNConfig
@@ -209,9 +281,15 @@ class DQNAgent:
     network: Any = None
     tie_break: str = "random"
     rule: str = "dqn"
+    n_step_window: int | None = None
 
     def __post_init__(self):
         validate_dqn(self.config)
+        c = self.config
+        window = self.n_step_window
+        if window is not None and (window < c.n_step or (c.replay and c.buffer_size // c.num_envs <= window)):
+            raise QlearnError(f"n_step_window {self.n_step_window} must be at least n_step {c.n_step} and fewer "
+                              f"than the replay buffer's {c.buffer_size // c.num_envs} rows per env.")
         if self.spec.n_actions is None:
             raise QlearnError(f"{self.spec.id} has a continuous action space; a DQN picks one of finitely many "
                               "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
@@ -240,11 +318,16 @@ class DQNAgent:
         """[B, A] Q-values of a batch of observations [B, *obs_shape]."""
         return self.network.apply(params, self._encode(obs))
 
-    def optimizer(self) -> optax.GradientTransformation:
+    def optimizer(self, learning_rate=None) -> optax.GradientTransformation:
         """The optimiser of the network's parameters; those its `trainable_mask` marks False
-        (a Keras model's non-trainable weights) get zero updates and no optimiser state."""
+        (a Keras model's non-trainable weights) get zero updates and no optimiser state.
+
+        The learning rate is injected into the optimiser state at `init` (`learning_rate`, may be
+        traced; None: the config's), and `update` reads it from there, whatever this one says.
+        """
         make = optax.adam if self.config.optimizer == "adam" else optax.sgd
-        inner = optax.inject_hyperparams(make)(learning_rate=self.config.learning_rate)
+        learning_rate = self.config.learning_rate if learning_rate is None else learning_rate
+        inner = optax.inject_hyperparams(make)(learning_rate=learning_rate)
         if self.config.max_grad_norm is not None:
             inner = optax.chain(optax.clip_by_global_norm(self.config.max_grad_norm), inner)
         mask = getattr(self.network, "trainable_mask", None)
@@ -253,9 +336,21 @@ class DQNAgent:
         labels = lambda params: jax.tree.map(lambda train: "train" if train else "frozen", mask(params))  # noqa: E731
         return optax.multi_transform({"train": inner, "frozen": optax.set_to_zero()}, labels)
 
-    def init(self, key: jax.Array, spec=None) -> DQNState:
-        """Fresh network weights (target = online), an empty buffer, counters at zero."""
+    def numbers(self) -> DQNNumbers:
+        """This agent's own numeric hyperparameters (its config's, its gamma and epsilon)."""
+        c = self.config
+        return DQNNumbers(learning_rate=jnp.float32(c.learning_rate), gamma=as_schedule(self.gamma),
+                          epsilon=as_schedule(self.epsilon), target_weights=jnp.float32([c.tau, 1.0 - c.tau]),
+                          target_update=jnp.int32(c.target_update), n_step=jnp.int32(c.n_step))
+
+    def init(self, key: jax.Array, spec=None, numbers: DQNNumbers | None = None) -> DQNState:
+        """Fresh network weights (target = online), an empty buffer, counters at zero.
+
+        `numbers`: the lane's hyperparameters (may be traced, so one compiled init starts every
+        lane of a grid); None: `self.numbers()`.
+        """
         del spec  # the agent was built for its spec
+        numbers = self.numbers() if numbers is None else numbers
         init_key, replay_key = jax.random.split(key)
         obs_dtype = jnp.int32 if self.spec.n_states is not None else jnp.float32
         sample = jnp.zeros((1, *self.spec.obs_shape), obs_dtype)
@@ -270,8 +365,9 @@ class DQNAgent:
                             truncated=jnp.zeros(c.num_envs, bool), next_action=jnp.full(c.num_envs, -1, jnp.int32),
                             mask=jnp.zeros(c.num_envs))
         return DQNState(
-            params=params, target_params=params, opt_state=self.optimizer().init(params), buffer=buffer,
-            recent=recent, gamma=as_schedule(self.gamma), epsilon=as_schedule(self.epsilon),
+            params=params, target_params=params, opt_state=self.optimizer(numbers.learning_rate).init(params),
+            buffer=buffer, recent=recent, gamma=numbers.gamma, epsilon=numbers.epsilon,
+            target_weights=numbers.target_weights, target_update=numbers.target_update, n_step=numbers.n_step,
             step=jnp.int32(0), episode=jnp.int32(0), updates=jnp.int32(0), target_step=jnp.int32(0),
             loss=jnp.float32(0), key_data=jax.random.key_data(replay_key),
         )
@@ -329,7 +425,10 @@ class DQNAgent:
             state = state.replace(key_data=jax.random.key_data(key))
             u = jax.random.uniform(sample_key, (self.update_noise_size,))
         batch, index, weights = self._batch(state, u)
-        target_params = state.target_params if self.config.target_update > 0 else state.params
+        # Without a target network (target_update 0) the online network bootstraps itself.
+        has_target = state.target_update > 0
+        target_params = jax.tree.map(lambda target, online: jnp.where(has_target, target, online),
+                                     state.target_params, state.params)
 
         def loss_fn(params):
             q = self.q_values(params, batch.obs)
@@ -353,12 +452,12 @@ class DQNAgent:
         return state.replace(**selected)
 
     def update_target(self, state: DQNState) -> DQNState:
-        """Move the target network toward the online one once `target_update` env steps passed."""
-        if self.config.target_update <= 0:
-            return state
-        due = (state.step - state.target_step >= self.config.target_update) & (state.updates > 0)
-        moved = (state.params if self.config.tau >= 1.0
-                 else td.polyak(state.target_params, state.params, self.config.tau))
+        """Move the target network toward the online one once `target_update` env steps passed
+        (never with target_update 0). tau = 1 copies: 1 * online + 0 * target is exact."""
+        due = ((state.target_update > 0) & (state.step - state.target_step >= state.target_update)
+               & (state.updates > 0))
+        tau, keep = state.target_weights[0], state.target_weights[1]
+        moved = td.polyak(state.target_params, state.params, tau, keep)
         return state.replace(target_params=td.hard_update(state.target_params, moved, due),
                              target_step=jnp.where(due, state.step, state.target_step))
 
@@ -368,9 +467,10 @@ class DQNAgent:
         gamma = state.gamma(state.step, state.episode)
         c = self.config
         if c.replay:
-            return replay_lib.replay_sample(state.buffer, None, c.batch_size, n_step=c.n_step, gamma=gamma,
+            n_step = c.n_step if self.n_step_window is None else state.n_step
+            return replay_lib.replay_sample(state.buffer, None, c.batch_size, n_step=n_step, gamma=gamma,
                                             prioritized=c.prioritized, alpha=c.per_alpha, beta=self._beta(state),
-                                            uniforms=u)
+                                            uniforms=u, window=self.n_step_window)
         t = state.recent
         discount = gamma * (1.0 - t.terminated.astype(jnp.float32))
         batch = replay_lib.NStepBatch(obs=t.obs, action=t.action, reward=t.reward, next_obs=t.next_obs,

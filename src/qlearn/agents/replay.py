@@ -218,10 +218,11 @@ def _sample_prioritized(buffer: ReplayBuffer, key, batch_size: int, n_step: int,
     return (index // num_envs).astype(jnp.int32), (index % num_envs).astype(jnp.int32), weights
 
 
-def _n_step_batch(buffer: ReplayBuffer, rows, envs, n_step: int, gamma) -> NStepBatch:
-    """Gather the n-step windows starting at (rows [B], envs [B]) and fold them into returns."""
-    offsets = jnp.arange(n_step)
-    window = (rows[:, None] + offsets) % buffer.num_rows            # [B, n]
+def _n_step_batch(buffer: ReplayBuffer, rows, envs, length: int, gamma, n_step) -> NStepBatch:
+    """Gather the `length`-step windows starting at (rows [B], envs [B]) and fold their first
+    `n_step` steps (an int or an int32 array <= length) into returns."""
+    offsets = jnp.arange(length)
+    window = (rows[:, None] + offsets) % buffer.num_rows            # [B, length]
     env_col = envs[:, None]
     rewards = buffer.reward[window, env_col]                         # [B, n]
     terminated = buffer.terminated[window, env_col]
@@ -229,6 +230,8 @@ def _n_step_batch(buffer: ReplayBuffer, rows, envs, n_step: int, gamma) -> NStep
     ended = (terminated | truncated).astype(jnp.float32)
     # Step k is summed while no earlier step of the window ended the episode.
     alive = jnp.cumprod(jnp.concatenate([jnp.ones_like(ended[:, :1]), 1.0 - ended[:, :-1]], 1), 1)
+    if not isinstance(n_step, int) or n_step < length:  # steps past n do not count (a grid's longer window)
+        alive = jnp.where(offsets < n_step, alive, 0.0)
     powers = jnp.asarray(gamma, jnp.float32) ** offsets.astype(jnp.float32)  # [n]
     steps = alive.sum(1).astype(jnp.int32)                           # m in [1, n]
     last = steps - 1
@@ -246,15 +249,16 @@ def _n_step_batch(buffer: ReplayBuffer, rows, envs, n_step: int, gamma) -> NStep
     )
 
 
-def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step: int = 1, gamma=0.99,
-                  prioritized: bool = False, alpha=0.6, beta=0.4, uniforms=None):
+def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step=1, gamma=0.99,
+                  prioritized: bool = False, alpha=0.6, beta=0.4, uniforms=None, window: int | None = None):
     """Sample `batch_size` n-step transitions from the valid (row, env) entries.
 
     Args:
         buffer: the buffer (any number of rows written; with fewer than `n_step` rows nothing is
             valid, and the batch is filler with weights 0).
         key: a PRNG key.
-        batch_size, n_step: static ints, B and n.
+        batch_size: static int B.
+        n_step: n, an int, or an int32 array (may be traced) when `window` is given.
         gamma: the per-step discount (may be traced).
         prioritized: static; False draws uniformly (weights all 1), True proportionally to
             `priority` with importance weights (see `_sample_prioritized`).
@@ -264,18 +268,22 @@ def replay_sample(buffer: ReplayBuffer, key, batch_size: int, n_step: int = 1, g
         uniforms: [B] uniforms in [0, 1) to draw with instead of `key` (None: drawn from `key`).
             A training loop passes pre-drawn ones: generating random bits inside every gradient
             step made a CartPole DQN step 4x slower on CPU.
+        window: static int >= n: the steps each sample gathers, of which the first n count
+            (None: n, which must then be an int). A grid over n trains in one program with the
+            grid's largest n as the window.
 
     Returns:
         (batch, (rows [B] int32, envs [B] int32), weights [B] float32): the n-step batch, where it
         came from (for `replay_update_priorities`) and the importance weights.
     """
     del alpha  # see the docstring
-    _check_n_step(buffer, n_step)
+    window = n_step if window is None else window
+    _check_n_step(buffer, window)
     if prioritized:
         rows, envs, weights = _sample_prioritized(buffer, key, batch_size, n_step, beta, uniforms)
     else:
         rows, envs, weights = _sample_uniform(buffer, key, batch_size, n_step, uniforms)
-    return _n_step_batch(buffer, rows, envs, n_step, gamma), (rows, envs), weights
+    return _n_step_batch(buffer, rows, envs, window, gamma, n_step), (rows, envs), weights
 
 
 def replay_update_priorities(buffer: ReplayBuffer, index, td_error, alpha=0.6, eps=1e-6,

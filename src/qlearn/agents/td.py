@@ -63,11 +63,16 @@ def td_loss(q, action, target, weights=None, kind: str = "huber", huber_delta=1.
     return jnp.mean(per_sample), td_error
 
 
-def polyak(target_params, online_params, tau):
-    """tau * online + (1 - tau) * target, leaf by leaf (tau = 1 copies the online network)."""
-    return jax.tree.map(
-        lambda t, o: (tau * o + (1.0 - tau) * t).astype(t.dtype), target_params, online_params
-    )
+def polyak(target_params, online_params, tau, keep=None):
+    """tau * online + keep * target, leaf by leaf, with keep = 1 - tau unless given (tau = 1
+    copies the online network).
+
+    `keep` lets a caller whose tau is a float32 array pass 1 - tau rounded from double precision,
+    as a Python-number tau gives it: 1 - tau computed in float32 differs in the last bit for 41%
+    of the taus 0.001, 0.002, ..., 1.
+    """
+    keep = 1.0 - tau if keep is None else keep
+    return jax.tree.map(lambda t, o: (tau * o + keep * t).astype(t.dtype), target_params, online_params)
 
 
 def hard_update(target_params, online_params, do_update):
