@@ -690,6 +690,8 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
             "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
             "(bins), or use a deep Q-network.")
     points = config.grid() if points is None else points
+    if not points:
+        raise QlearnError("The grid has no points: a hyperparameter is an empty list; give it at least one value.")
     n_steps = {p.get("n_step", config.dqn_config().n_step) for p in points} if config.is_deep else set()
     window = max(n_steps) if len(n_steps) > 1 else None  # a grid over n_step: one program, per-lane n
     agents = [agent_for(config, point, spec, network, window) for point in points]
@@ -701,26 +703,24 @@ def initial_agent_states(config: TrainConfig, env, agents):
     keys `init_lane` splits off each seed's key."""
     keys = jax.random.split(jax.random.key(config.seed), config.seeds)
     agent_keys = jax.vmap(lambda k: jax.random.split(k, 4)[2])(keys)
-    if getattr(agents[0], "is_deep", False):  # one compiled init for every lane, numbers as inputs
+    if getattr(agents[0], "is_deep", False):
+        # One compiled init for every lane, the points' numbers as inputs: a network's init is
+        # many small ops (run eagerly, each compiles on its own), and a jit per point cost seconds.
         init = jax.jit(jax.vmap(lambda k, numbers: agents[0].init(k, env.spec, numbers)))
         return init(jnp.tile(agent_keys, len(agents)), deep_lane_numbers(config, agents))
-
-    def init_all(agent):
-        init = jax.vmap(lambda k: agent.init(k, env.spec))
-        # A network's init is many small ops: run eagerly each is compiled on its own (seconds).
-        return (jax.jit(init) if getattr(agent, "is_deep", False) else init)(agent_keys)
-
-    per_point = [init_all(a) for a in agents]
-    try:
-        return stack(per_point)
-    except ValueError as error:
-        raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
+    return stacked_points(stack, [jax.vmap(lambda k: a.init(k, env.spec))(agent_keys) for a in agents])
 
 
 def deep_lane_numbers(config: TrainConfig, agents):
     """[L] the deep agents' numbers (`DQNNumbers`) lane by lane, grid point major."""
+    return stacked_points(dqn_lib.stack_numbers, agents, config.seeds)
+
+
+def stacked_points(stack_fn: Callable, *args):
+    """`stack_fn(*args)`, which stacks the grid points' pytrees: a mismatch (schedules of unequal
+    kinds) as one sentence."""
     try:
-        return dqn_lib.stack_numbers(agents, config.seeds)
+        return stack_fn(*args)
     except ValueError as error:
         raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
 

@@ -17,6 +17,10 @@ The training loop (`qlearn.training`) drives the agent with three pure functions
 Terminated is not truncated: the replay buffer keeps both flags, and a target bootstraps from
 `next_obs` unless the episode terminated there (`qlearn.agents.td`).
 
+A grid over the numbers (`NUMERIC_FIELDS`, and TrainConfig's gamma and epsilon) trains as one
+compiled program: each lane's `DQNState` holds its own (`DQNNumbers`), and the compiled step reads
+them there. A grid over any other field is one program per value (`structural_grid`).
+
 Chapter 5's Q-network is this agent with a bias-free linear layer on one-hot states, no replay,
 no target network and plain SGD (`q_network_config`).
 """
@@ -181,7 +185,8 @@ def structural_grid(config: DQNConfig) -> list[DQNConfig] | None:
         if not getattr(config, name):
             raise QlearnError(f"{name} is an empty list; give at least one value.")
     combos = itertools.product(*(getattr(config, name) for name in listed))
-    as_field = lambda name, v: tuple(v) if name == "hidden" else v  # noqa: E731
+    # A hidden grid may list a single layer as a bare number: [(32,), 64] is (32,) and (64,).
+    as_field = lambda name, v: (tuple(v) if isinstance(v, (list, tuple)) else (v,)) if name == "hidden" else v  # noqa: E731
     return [dataclasses.replace(config, **{n: as_field(n, v) for n, v in zip(listed, combo)}) for combo in combos]
 
 
