@@ -261,7 +261,7 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
         raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({error}).") from None
     summary_path = path / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    template = initial_agent_states(config, env, agents, kind.compile_init)
+    template = initial_agent_states(config, env, agents, kind)
     states, qtable, params_file = kind.load_state(path, template, agents, env, params)
     return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
                      agents=agents, agent_states=states, qtable=qtable, params_file=params_file)

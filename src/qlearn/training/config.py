@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from qlearn.agents.algos import ALGOS, DEEP_ALGOS
-from qlearn.agents.dqn_config import DQNConfig, q_network_config
+from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
 
 # Steps per block of pre-drawn uniforms. Small enough that a block's noise and episode rows for
@@ -33,7 +33,10 @@ class TrainConfig:
     """Everything that defines a training run (saved as `run.json`).
 
     Numeric hyperparameters may be lists: the run then trains every combination (a grid), each on
-    `seeds` seeds, in one compiled program.
+    `seeds` seeds, in one compiled program. For a deep agent so may the numeric fields of `dqn`
+    (`qlearn.agents.dqn_config.NUMERIC_FIELDS`: learning_rate, target_update, tau,
+    exploration_fraction, n_step); a list in any other `dqn` field (`hidden=[(32,), (64, 64)]`,
+    `dueling=[False, True]`) is one program per combination, and `train` returns a list of results.
 
     Attributes:
         env: environment id (Gymnasium's ids and older aliases).
@@ -109,11 +112,22 @@ class TrainConfig:
     def grid(self) -> list[dict[str, Any]]:
         """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
         values = {name: getattr(self, name) for name in GRID_PARAMS}
+        if self.is_deep:
+            values.update({name: getattr(self.dqn_config(), name) for name in NUMERIC_FIELDS})
         listed = [name for name, v in values.items() if isinstance(v, (list, tuple))]
         points = []
         for combo in itertools.product(*(values[name] for name in listed)):
             points.append({**values, **dict(zip(listed, combo))})
         return points
+
+    def at_point(self, point: dict[str, Any]) -> "TrainConfig":
+        """The config of one grid point: its GRID_PARAMS as fields, a deep agent's numeric fields
+        (`NUMERIC_FIELDS`) in `dqn`; names of neither are refused by `dataclasses.replace`."""
+        dqn_values = {k: v for k, v in point.items() if k in NUMERIC_FIELDS}
+        config = dataclasses.replace(self, **{k: v for k, v in point.items() if k not in NUMERIC_FIELDS})
+        if not dqn_values:
+            return config
+        return dataclasses.replace(config, dqn=dataclasses.replace(config.dqn_config(), **dqn_values))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly form (schedules as dicts)."""

@@ -13,6 +13,7 @@ A lane of a deep agent holds `E = num_envs` envs: `env_state` [E], `obs` [E, *ob
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable
 
 import jax
@@ -20,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.agents.base import Transition
+import qlearn.agents.dqn as dqn_lib
 from qlearn.agents.dqn import DQNAgent
 from qlearn.envs.core import NO_TIME_LIMIT
 from qlearn.training.config import BLOCK_STEPS
@@ -149,11 +151,38 @@ def lane_stats(before, after) -> dict[str, jax.Array]:
             "loss": after.loss}
 
 
-def build_agent(config, point: dict[str, Any], epsilon, spec=None, network=None) -> DQNAgent:
-    """The deep agent of one grid point (`network`: a user's own Flax module or `KerasQNetwork`
-    instead of the built-in one)."""
-    return DQNAgent(config=config.dqn_config(), spec=spec, gamma=point["gamma"], epsilon=epsilon,
-                    steps=config.steps, network=network, tie_break=config.tie_break, rule=config.algo)
+def structures(config) -> list | None:
+    """One TrainConfig per combination of the structural `dqn` fields a grid lists (`hidden`,
+    `dueling`, ...; see `qlearn.agents.dqn_config.structural_grid`), or None: one program."""
+    dqns = None if config.dqn is None else dqn_lib.structural_grid(config.dqn)
+    return None if dqns is None else [dataclasses.replace(config, dqn=dqn) for dqn in dqns]
+
+
+def exploration_fraction(config, point: dict[str, Any]) -> float:
+    """The share of the step budget over which the point's epsilon falls linearly (a grid may
+    list `exploration_fraction`: each lane's schedule then has its own rate)."""
+    return point.get("exploration_fraction", config.dqn_config().exploration_fraction)
+
+
+def program_options(config, points: list[dict[str, Any]]) -> dict[str, Any]:
+    """`n_step_window`: the largest n_step of a grid over it, so that every point's agent makes
+    the same program (None when all points share one n_step: a static length, as a single run)."""
+    n_steps = {p.get("n_step", config.dqn_config().n_step) for p in points}
+    return {"n_step_window": max(n_steps) if len(n_steps) > 1 else None}
+
+
+def build_agent(config, point: dict[str, Any], epsilon, spec=None, network=None, n_step_window=None) -> DQNAgent:
+    """The deep agent of one grid point: its numeric `dqn` fields as the point gives them
+    (`network`: a user's own Flax module or `KerasQNetwork` instead of the built-in one;
+    `n_step_window`: see `program_options`)."""
+    return DQNAgent(config=dqn_lib.point_config(config.dqn_config(), point), spec=spec, gamma=point["gamma"],
+                    epsilon=epsilon, steps=config.steps, network=network, tie_break=config.tie_break,
+                    rule=config.algo, n_step_window=n_step_window)
+
+
+def lane_numbers(config, agents: list[DQNAgent]):
+    """[L] the agents' numbers (`DQNNumbers`) lane by lane: grid point major, `config.seeds` each."""
+    return dqn_lib.stack_numbers(agents, config.seeds)
 
 
 def summary_extras(config, result) -> dict[str, Any]:

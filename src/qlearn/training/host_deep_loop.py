@@ -147,7 +147,7 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
         run.actions = np.asarray(actions).ravel()
 
 
-def start(config, env, agents, n_lanes: int, compile_init: bool = True) -> tuple[HostRun, Callable]:
+def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
     """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
     the first actions."""
     agent = agents[0]
@@ -156,7 +156,7 @@ def start(config, env, agents, n_lanes: int, compile_init: bool = True) -> tuple
     obs = obs_array(vec.reset(seed=config.seed * 1_000_003)[0])  # sub-env i gets seed + i
     host_step = make_host_step(agent)
     rng = np.random.default_rng(config.seed)
-    states = initial_agent_states(config, env, agents, compile_init)
+    states = initial_agent_states(config, env, agents, kind)
     obs_lanes = obs.reshape(n_lanes, n_envs, *obs.shape[1:])
     idle = idle_transitions(obs_lanes, n_lanes, n_envs)
     states, actions = host_step(states, idle, np.zeros(n_lanes, bool), False, obs_lanes,
@@ -202,7 +202,7 @@ def train_host_deep(config, env, points, agents, kind, on_chunk: Callable | None
     began = time.perf_counter()
     agent = agents[0]
     n_lanes = len(points) * config.seeds
-    run, host_step = start(config, env, agents, n_lanes, kind.compile_init)
+    run, host_step = start(config, env, agents, n_lanes, kind)
     per_chunk = max(1, kind.chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
     summarise = kind.summariser(config, env.spec, lambda: host_greedy_returns(config, env, agent), began)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=as_lanes(run, agent.num_envs),

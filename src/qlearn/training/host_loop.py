@@ -40,7 +40,7 @@ def train_host(config, env, points, agents, kind, on_chunk: Callable | None = No
     `qlearn.training.host_deep_loop.train_host_deep`)."""
     n_lanes = len(points) * config.seeds
     envs = lane_envs(env, n_lanes)
-    states = initial_agent_states(config, env, agents, kind.compile_init)
+    states = initial_agent_states(config, env, agents, kind)
     batch = HostLanes(agents[0])
     rng = np.random.default_rng(config.seed)
     episodes = config.episodes
