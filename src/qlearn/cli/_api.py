@@ -108,7 +108,7 @@ def play(*args, **kwargs):
 # qlearn.agents.ALGOS / DEEP_ALGOS and training.validate's explorations and tie breaks.
 DEEP_ALGOS = ("q-network", "dqn")
 ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random", *DEEP_ALGOS)
-TUNABLE_ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q")
+TUNABLE_ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "q-network", "dqn")
 EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
 TIE_BREAKS = ("random", "first")
 # qlearn.envs.registry: every native id is also a Gymnasium id; these older ids are qlearn's own.

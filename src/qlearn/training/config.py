@@ -109,11 +109,17 @@ class TrainConfig:
             return self.dqn
         return q_network_config() if self.algo == "q-network" else DQNConfig()
 
-    def grid(self) -> list[dict[str, Any]]:
-        """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
+    def hyperparameters(self) -> dict[str, Any]:
+        """The values a grid point holds, as this config gives them (numbers or lists): GRID_PARAMS,
+        and for a deep agent its numeric `dqn` fields (`NUMERIC_FIELDS`)."""
         values = {name: getattr(self, name) for name in GRID_PARAMS}
         if self.is_deep:
             values.update({name: getattr(self.dqn_config(), name) for name in NUMERIC_FIELDS})
+        return values
+
+    def grid(self) -> list[dict[str, Any]]:
+        """One dict of hyperparameters per grid point (a single point when nothing is a list)."""
+        values = self.hyperparameters()
         listed = [name for name, v in values.items() if isinstance(v, (list, tuple))]
         points = []
         for combo in itertools.product(*(values[name] for name in listed)):

@@ -26,7 +26,7 @@ import numpy as np
 
 from qlearn.errors import QlearnError
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
-from qlearn.tune.space import Range
+from qlearn.tune.space import WHOLE_NUMBERS, Range
 from qlearn.tune.trials import METRICS, Trial, score_trial
 from qlearn.tune.vmap import enable_compile_cache, evaluate_points, run_points, save_trial, train_points, trial_result
 
@@ -60,9 +60,14 @@ def recent_metric(result, metric: str, window: int = 100) -> float:
 
 # -- Optuna ----------------------------------------------------------------------------------------
 def _suggest(trial, name: str, value):
+    """Optuna's choice of `name` from a Range or a list; integers stay integers, and a choice
+    Optuna cannot store (a layer-size tuple) is suggested by its text."""
+    if isinstance(value, Range) and name in WHOLE_NUMBERS:
+        return int(trial.suggest_int(name, int(value.low), int(value.high), log=value.log))
     if isinstance(value, Range):
         return float(trial.suggest_float(name, value.low, value.high, log=value.log))
-    return float(trial.suggest_categorical(name, list(value)))
+    labels = {str(v) if isinstance(v, tuple) else v: v for v in value}
+    return labels[trial.suggest_categorical(name, list(labels))]
 
 
 def run_optuna(config: TrainConfig, space: dict, metric: str, n_trials: int, eval_episodes: int,
@@ -125,8 +130,9 @@ def _ray_batch(config_dict: dict, points: list[dict], metric: str, eval_episodes
 
 def run_ray(config: TrainConfig, points: list[dict], metric: str, eval_episodes: int, root: Path | None,
             address: str | None = None, trials_per_task: int | None = None,
-            cpus_per_task: int = 1) -> tuple[list[Trial], dict[str, Any]]:
-    """Spread `points` over Ray tasks, each a vmapped batch of configs; a local Ray unless `address`."""
+            cpus_per_task: int = 1, first_number: int = 0) -> tuple[list[Trial], dict[str, Any]]:
+    """Spread `points` (of one structure) over Ray tasks, each a vmapped batch of configs; a local
+    Ray unless `address`; the trials are numbered from `first_number`."""
     ray = require("ray", "Ray", "ray")
     started_here = not ray.is_initialized()
     if started_here:
@@ -141,7 +147,8 @@ def run_ray(config: TrainConfig, points: list[dict], metric: str, eval_episodes:
         task = ray.remote(num_cpus=cpus_per_task,
                           runtime_env={"env_vars": {"QLEARN_CPU_DEVICES": str(cpus_per_task)}})(_ray_batch)
         root_text = None if root is None else str(Path(root).resolve())
-        refs = [task.remote(config.to_dict(), points[i:i + per_task], metric, eval_episodes, root_text, i)
+        refs = [task.remote(config.to_dict(), points[i:i + per_task], metric, eval_episodes, root_text,
+                            first_number + i)
                 for i in range(0, len(points), per_task)]
         trials, nodes = [], {}
         for batch, node in ray.get(refs):

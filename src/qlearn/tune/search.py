@@ -8,9 +8,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from qlearn.errors import QlearnError
-from qlearn.training.config import GRID_PARAMS, TrainConfig, validate
-from qlearn.tune.space import Range, grid_points, random_points, validate_space
-from qlearn.tune.trials import METRICS, TuneResult, rank
+from qlearn.agents.dqn_config import DQNConfig
+from qlearn.training.build import resolve_config
+from qlearn.training.config import TrainConfig, validate
+from qlearn.tune.space import (Range, by_structure, default_space, grid_points, random_points, split_point,
+                               tunable_names, validate_space, with_structure)
+from qlearn.tune.trials import METRICS, Trial, TuneResult, rank
 from qlearn.tune.vmap import enable_compile_cache, run_points
 
 
@@ -26,7 +29,13 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
 
     Args:
         env, algo: as for `qlearn.train`.
-        grid: the search space {name: list of values | Range | "low:high[:log]"} over GRID_PARAMS.
+        grid: the search space {name: list of values | Range | "low:high[:log]"} over the algo's
+            tunable names (`qlearn.tune.space.tunable_names`): a tabular rule's GRID_PARAMS; a
+            deep agent's gamma, epsilon schedule and numbers (learning_rate, target_update, tau,
+            exploration_fraction, n_step), vmapped as one program, and its structural fields
+            (hidden=[(32,), (64, 64)], dueling=[False, True], ...), one program per value. None
+            or empty with Optuna or random search: the algo's default space (`DEFAULT_SPACES`),
+            listed in tune.json with "space_source": "default".
         seeds: seeds per config; episodes: training episodes per seed.
         metric: "return" (exact expected return where the env has one), "success" or "length"
             (lower is better) of the greedy policy, per seed.
@@ -43,7 +52,8 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         save: write run folders (False keeps everything in memory).
         track: "tensorboard" or "mlflow": log the training chunks, every trial's IQM (step = trial
             number) and the winner to a tracker run in `out` (see `qlearn.trackers`).
-        fixed: other TrainConfig fields (epsilon=0.1, epsilon_decay=..., env_kwargs=...).
+        fixed: other TrainConfig fields (epsilon=0.1, epsilon_decay=..., env_kwargs=..., steps=...),
+            and for a deep agent DQNConfig fields (hidden=(32,), buffer_size=..., or dqn=...).
 
     Returns:
         a `TuneResult` (trials ranked best first, `best`, `wall_seconds`).
@@ -55,19 +65,17 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         raise QlearnError(f"Unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}.")
     if search not in ("grid", "random"):
         raise QlearnError(f"Unknown search {search!r}; choose grid or random.")
-    space = validate_space(grid or {})
+    space_source = "given" if grid else "default"
+    if not grid and (backend == "optuna" or search == "random"):
+        grid = default_space(algo)
+    space = validate_space(grid or {}, algo)
     tuned_fixed = sorted(set(space) & set(fixed))
     if tuned_fixed:
         raise QlearnError(f"{tuned_fixed[0]} is both searched and fixed; give it in the grid only.")
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = sorted(set(fixed) - known)
-    if unknown:
-        raise QlearnError(f"Unknown setting {unknown[0]!r}; tunable hyperparameters are {', '.join(GRID_PARAMS)}.")
+    config = tune_config(TrainConfig(env=env, algo=algo, seeds=seeds, episodes=episodes, seed=seed,
+                                     eval_episodes=eval_episodes), fixed)
     if n_trials is not None and (not isinstance(n_trials, int) or n_trials < 1):
         raise QlearnError(f"n_trials must be a whole number >= 1, got {n_trials!r}.")
-    config = TrainConfig(env=env, algo=algo, seeds=seeds, episodes=episodes, seed=seed,
-                         eval_episodes=eval_episodes, **fixed)
-    validate(config)
     if backend != "vmap":  # a missing extra is reported before anything is written
         from qlearn.tune.backends import require
 
@@ -81,6 +89,8 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         points = grid_points(space) if search == "grid" else random_points(space, n_trials or 20, seed)
         if search == "grid" and n_trials is not None:
             points = points[:n_trials]
+        for group in by_structure(points):  # an impossible layout is refused before anything is written
+            with_structure(config, split_point(group[0])[0])
     root = None
     if save:
         import qlearn.runs as runs
@@ -103,12 +113,8 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
 
         trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
     else:
-        if backend == "ray":
-            from qlearn.tune.backends import run_ray
-
-            trials, info = run_ray(config, points, metric, eval_episodes, root, address, trials_per_task)
-        else:
-            trials, info = run_points(config, points, metric, eval_episodes, root, on_chunk=on_chunk), {}
+        trials, info = run_programs(config, points, metric, eval_episodes, root, backend, on_chunk,
+                                    address=address, trials_per_task=trials_per_task)
     ranked = rank(trials, metric)
     if not ranked or ranked[0].state != "complete":
         raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
@@ -117,6 +123,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
                         info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
                               "search": "tpe" if backend == "optuna" else search,
                               "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
+                              "space_source": space_source,
                               **info})
     if root is not None:
         from qlearn.runs import write_json
@@ -132,3 +139,40 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
                                       **result.best.params}, "wall_seconds": result.wall_seconds})
         tracker.close()
     return result
+
+
+def tune_config(base: TrainConfig, fixed: dict[str, Any]) -> TrainConfig:
+    """`base` with the fixed settings (DQNConfig fields go into `dqn` for a deep algo), validated."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    if base.is_deep:
+        names |= {f.name for f in dataclasses.fields(DQNConfig)}
+    unknown = sorted(set(fixed) - names)
+    if unknown:
+        raise QlearnError(f"Unknown setting {unknown[0]!r}; tunable hyperparameters are "
+                          f"{', '.join(tunable_names(base.algo))}.")
+    config = resolve_config(base, None, fixed)
+    validate(config)
+    return config
+
+
+def run_programs(config: TrainConfig, points: list[dict[str, Any]], metric: str, eval_episodes: int,
+                 root: Path | None, backend: str, on_chunk: Callable | None = None,
+                 **ray_options) -> tuple[list[Trial], dict[str, Any]]:
+    """Train the points as one program per structure (`by_structure`), on the vmap or Ray backend;
+    trials are numbered program by program."""
+    trials: list[Trial] = []
+    info: dict[str, Any] = {"programs": 0}
+    for group in by_structure(points):
+        if backend == "ray":
+            from qlearn.tune.backends import run_ray
+
+            batch, ray_info = run_ray(config, group, metric, eval_episodes, root, first_number=len(trials),
+                                      **ray_options)
+            info = {**ray_info, "nodes": {**info.get("nodes", {}), **ray_info["nodes"]},
+                    "tasks": info.get("tasks", 0) + ray_info["tasks"], "programs": info["programs"]}
+        else:
+            batch = run_points(config, group, metric, eval_episodes, root, first_number=len(trials),
+                               on_chunk=on_chunk)
+        trials += batch
+        info["programs"] += 1
+    return trials, info

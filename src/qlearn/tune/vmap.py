@@ -3,17 +3,17 @@ saved as an ordinary run folder."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any, Callable
 
 import jax
 import numpy as np
 
-from qlearn.training.config import GRID_PARAMS, TrainConfig
+from qlearn.training.config import TrainConfig
 from qlearn.training.driver import train
 from qlearn.training.lanes import recent_mean_return
 from qlearn.training.result import TrainResult
+from qlearn.tune.space import split_point, with_structure
 from qlearn.tune.trials import Trial, score_trial
 
 
@@ -30,10 +30,16 @@ def trial_result(result: TrainResult, point: int) -> TrainResult:
             entry["max_abs_dq_per_lane"] = entry["max_abs_dq_per_lane"][lanes]
             entry["max_abs_dq"] = float(max(entry["max_abs_dq_per_lane"]))
         chunk_log.append(entry)
-    return TrainResult(config=dataclasses.replace(result.config, **values), points=[values], env=result.env,
-                       agents=[result.agents[point]], lanes=jax.tree.map(lambda x: x[lanes], result.lanes),
-                       chunk_log=chunk_log, compile_seconds=result.compile_seconds,
-                       train_seconds=result.train_seconds, stopped_early=result.stopped_early)
+    per_lane = lambda tree: None if tree is None else jax.tree.map(lambda x: x[lanes], tree)  # noqa: E731
+    # A deep run's evaluations during training: each lane's step and mean return, the lanes' best.
+    eval_log = [{**entry, "step": entry["step"][lanes], "mean_return": entry["mean_return"][lanes]}
+                for entry in result.eval_log]
+    return TrainResult(config=result.config.at_point(values), points=[values], env=result.env,
+                       agents=[result.agents[point]], lanes=per_lane(result.lanes), chunk_log=chunk_log,
+                       compile_seconds=result.compile_seconds, train_seconds=result.train_seconds,
+                       stopped_early=result.stopped_early, eval_log=eval_log,
+                       best_params=per_lane(result.best_params), best_return=per_lane(result.best_return),
+                       solved_seconds=per_lane(result.solved_seconds), solved_step=per_lane(result.solved_step))
 
 
 def evaluate_points(result: TrainResult, episodes: int, seed: int) -> list[dict[str, Any]]:
@@ -46,12 +52,13 @@ def evaluate_points(result: TrainResult, episodes: int, seed: int) -> list[dict[
 
         return [evaluate(trial_result(result, p), episodes, seed) for p in range(len(result.points))]
     last = result.chunk_log[-1] if result.chunk_log else {}
-    base = evaluate_states(env, result.agent, result.agent_states, episodes=0, seed=seed,
+    states = result.evaluation_states  # a deep lane's best parameters, as `qlearn.evaluate` judges them
+    base = evaluate_states(env, result.agent, states, episodes=0, seed=seed,
                            max_abs_dq=last.get("max_abs_dq_per_lane"))
     rollouts = None
     if episodes > 0:
         eval_key = jax.random.split(jax.random.key(seed))[0]
-        rollouts = rollouts_per_lane(env, result.agent, result.agent_states, env.default_params, eval_key, episodes)
+        rollouts = rollouts_per_lane(env, result.agent, states, env.default_params, eval_key, episodes)
     reports = []
     for p in range(len(result.points)):
         lanes = slice(p * seeds, (p + 1) * seeds)
@@ -98,7 +105,8 @@ def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: Path, 
 # -- the vmap backend ------------------------------------------------------------------------------
 def run_points(config: TrainConfig, points: list[dict[str, float]], metric: str, eval_episodes: int,
                root: Path | None, first_number: int = 0, on_chunk: Callable | None = None) -> list[Trial]:
-    """Train `points` x seeds in one program, score, and save each trial (when `root`)."""
+    """Train `points` x seeds in one program (points of one structure), score, and save each
+    trial (when `root`)."""
     results = train_points(config, points, on_chunk=on_chunk)
     evaluations = evaluate_points(results, eval_episodes, seed=config.seed + 1)
     trials = []
@@ -110,10 +118,12 @@ def run_points(config: TrainConfig, points: list[dict[str, float]], metric: str,
     return trials
 
 
-def train_points(config: TrainConfig, points: list[dict[str, float]], on_chunk: Callable | None = None) -> TrainResult:
-    """One `train` call over exactly these configs (a grid's product, or random samples)."""
-    base = {name: getattr(config, name) for name in GRID_PARAMS}
-    return train(config, points=[{**base, **point} for point in points], on_chunk=on_chunk)
+def train_points(config: TrainConfig, points: list[dict[str, Any]], on_chunk: Callable | None = None) -> TrainResult:
+    """One `train` call over exactly these configs (a grid's product, or random samples), which
+    share their structural `dqn` values, if any (`space.by_structure`): one program."""
+    config = with_structure(config, split_point(points[0])[0])
+    base = config.hyperparameters()
+    return train(config, points=[{**base, **split_point(point)[1]} for point in points], on_chunk=on_chunk)
 
 
 # -- the entry point -------------------------------------------------------------------------------
