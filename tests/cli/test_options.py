@@ -41,10 +41,11 @@ def test_every_config_field_is_a_train_option_or_listed_with_a_reason():
     assert set(train_cli.NOT_TRAIN_OPTIONS) <= {f.name for f in dataclasses.fields(TrainConfig)}
 
 
-def test_every_tabular_field_is_a_tune_option_or_listed_with_a_reason():
+def test_every_config_field_is_a_tune_option_or_listed_with_a_reason():
     names = option_fields(tune_cli.tune_command)
-    for field in dataclasses.fields(TrainConfig):
-        assert field.name in names or field.name in tune_cli.NOT_TUNE_OPTIONS, field.name
+    for cls in (TrainConfig, DQNConfig):  # the deep agents tune too: their fields are fixed settings
+        for field in dataclasses.fields(cls):
+            assert field.name in names or field.name in tune_cli.NOT_TUNE_OPTIONS, f"{cls.__name__}.{field.name}"
 
 
 def test_the_docstring_line_of_every_field_is_read():

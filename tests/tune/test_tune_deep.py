@@ -37,6 +37,7 @@ def chunk_programs(monkeypatch) -> list[int]:
     return programs
 
 
+@pytest.mark.slow  # ~25 s of CPU: a DQN's chunk and evaluation programs compile
 def test_a_dqn_grid_of_learning_rate_and_gamma_on_cartpole_is_one_program(chunk_programs, tmp_path):
     out = tmp_path / "dqn"
     done = runner.invoke(app, ["tune", "CartPole-v1", "--algo", "dqn", "--grid", "learning_rate=1e-3,3e-3",
@@ -60,6 +61,7 @@ def test_a_dqn_grid_of_learning_rate_and_gamma_on_cartpole_is_one_program(chunk_
         assert len(summary["best_eval_return"]) == 2  # the deep run's own keys, its 2 lanes sliced out
 
 
+@pytest.mark.slow  # two DQN programs compile
 def test_a_hidden_grid_is_one_program_per_layout_and_lists_the_layout(chunk_programs, tmp_path):
     result = tune("CartPole-v1", "dqn", {"hidden": [(8,), (16, 16)], "learning_rate": [1e-3, 1e-2]}, seeds=2,
                   episodes=500, steps=500, epsilon=1.0, epsilon_min=0.05, buffer_size=500, batch_size=16,
@@ -120,3 +122,9 @@ def test_bad_deep_spaces_are_refused_in_one_sentence(algo, grid, words, tmp_path
         tune("CartPole-v1", algo, grid, out=tmp_path / "out", **fixed)
     assert words in str(error.value)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_run_folder_refuses_a_structural_grid_in_one_sentence(tmp_path):
+    with pytest.raises(QlearnError, match="makes one program per value, and a run folder holds one"):
+        qlearn.run(env="CartPole-v1", algo="dqn", steps=100, hidden=[(8,), (16,)], out=tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

@@ -201,6 +201,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
     from qlearn.evaluation import evaluate
     from qlearn.training.build import prepare, resolve_config
     from qlearn.training.driver import train
+    from qlearn.training.kinds import kind_of
 
     started = time.perf_counter()
     trackers.check(track)
@@ -209,6 +210,9 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         config = _resume_config(resume, config, overrides)
     else:
         config = resolve_config(config, None, overrides)
+    if kind_of(config).structures(config) is not None:
+        raise QlearnError("A list in a structural dqn field (hidden, dueling, ...) makes one program per value, and a "
+                          "run folder holds one; tune over it with qlearn.tune.tune, or run each value on its own.")
     env, points, agents = prepare(config)
     lanes, chunk_log = None, None
     if resume is not None:
