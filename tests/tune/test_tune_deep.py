@@ -108,8 +108,8 @@ def test_deep_space_values_are_typed():
 
 
 @pytest.mark.parametrize("algo, grid, words", [
-    ("dqn", {"alpha": [0.1]}, "Unknown hyperparameter 'alpha' for dqn; the tunable ones are gamma"),
-    ("q-learning", {"learning_rate": [0.1]}, "Unknown hyperparameter 'learning_rate' for q-learning"),
+    ("dqn", {"alpha": [0.1]}, "Unknown hyperparameter 'alpha'; the tunable ones are gamma, epsilon"),
+    ("q-learning", {"learning_rate": [0.1]}, "initial_q (for q-learning)"),
     ("dqn", {"hidden": "32:64"}, "hidden shapes the compiled program, so it takes a list of choices"),
     ("dqn", {"target_update": [0.5]}, "target_update counts steps, so its values must be whole numbers"),
     ("dqn", {"tau": [0.0]}, "tau=0.0 is outside its allowed range (0, 1]"),

@@ -197,7 +197,7 @@ def validate_space(space: dict[str, Any], algo: str = "q-learning") -> dict[str,
     checked = {}
     for name, value in space.items():
         if name not in names:
-            raise QlearnError(f"Unknown hyperparameter {name!r} for {algo}; the tunable ones are {', '.join(names)}.")
+            raise QlearnError(f"Unknown hyperparameter {name!r}; the tunable ones are {', '.join(names)} (for {algo}).")
         if name in STRUCTURAL_FIELDS:
             checked[name] = _checked_structural(name, value)
             continue
