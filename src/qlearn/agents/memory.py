@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from qlearn import limits
+import qlearn.limits as limits
 from qlearn.agents.networks import network_config
 
 
