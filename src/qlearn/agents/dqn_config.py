@@ -7,12 +7,19 @@ their `Attributes:` lines, so `qlearn --help` needs no JAX.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Any
 
 from qlearn.errors import QlearnError
 
 LOSSES = ("huber", "mse")
 OPTIMIZERS = ("adam", "sgd")
+# The DQNConfig fields a grid sweeps as array axes: the learning rate, tau, target_update and
+# n_step live in each lane's state (`qlearn.agents.dqn.DQNNumbers`), exploration_fraction in its
+# epsilon schedule, so lanes that differ only in them share one compiled program. Every other
+# field shapes the program (layer sizes, buffer, batch, optimiser, ...): a grid over it is one
+# program per value (`structural_grid`).
+NUMERIC_FIELDS = ("learning_rate", "target_update", "tau", "exploration_fraction", "n_step")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,3 +133,33 @@ def validate_dqn(config: DQNConfig) -> None:
             raise QlearnError("prioritized replay needs a replay buffer; drop --no-replay or --per.")
         if config.n_step > 1:
             raise QlearnError(f"{config.n_step}-step returns need a replay buffer; drop --no-replay or use --n-step 1.")
+
+
+# -- grids over a DQNConfig ----------------------------------------------------------------------
+def is_listed(name: str, value) -> bool:
+    """Whether a DQNConfig field's value is a grid axis: a list or tuple of values; for `hidden`
+    (itself a sequence of layer sizes) a list of such sequences."""
+    if name == "hidden":
+        return isinstance(value, (list, tuple)) and any(isinstance(v, (list, tuple)) for v in value)
+    return isinstance(value, (list, tuple))
+
+
+def structural_grid(config: DQNConfig) -> list[DQNConfig] | None:
+    """One config per combination of the structural fields given as lists (the numeric fields'
+    lists are kept: each config is one program's grid), or None when none is a list."""
+    listed = [f.name for f in dataclasses.fields(config)
+              if f.name not in NUMERIC_FIELDS and is_listed(f.name, getattr(config, f.name))]
+    if not listed:
+        return None
+    for name in listed:
+        if not getattr(config, name):
+            raise QlearnError(f"{name} is an empty list; give at least one value.")
+    combos = itertools.product(*(getattr(config, name) for name in listed))
+    # A hidden grid may list a single layer as a bare number: [(32,), 64] is (32,) and (64,).
+    as_field = lambda name, v: (tuple(v) if isinstance(v, (list, tuple)) else (v,)) if name == "hidden" else v  # noqa: E731
+    return [dataclasses.replace(config, **{n: as_field(n, v) for n, v in zip(listed, combo)}) for combo in combos]
+
+
+def point_config(config: DQNConfig, point: dict[str, Any]) -> DQNConfig:
+    """The config of one grid point: the numeric fields as the point gives them (else as they are)."""
+    return dataclasses.replace(config, **{name: point[name] for name in NUMERIC_FIELDS if name in point})

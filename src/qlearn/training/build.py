@@ -48,12 +48,15 @@ def epsilon_schedule(config: TrainConfig, point: dict[str, Any], fraction: float
     return epsilon
 
 
-def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None):
+def agent_for(config: TrainConfig, point: dict[str, Any], spec=None, network=None,
+              shared: dict[str, Any] | None = None):
     """The agent of one grid point (`spec`: the env's, needed by deep agents; `network`: a user's
-    own Flax module or `KerasQNetwork` instead of the built-in one)."""
+    own Flax module or `KerasQNetwork` instead of the built-in one; `shared`: the kind's
+    `program_options` of the whole grid, else of this point alone)."""
     kind = kind_of(config)
-    epsilon = epsilon_schedule(config, point, kind.exploration_fraction(config))
-    return kind.build_agent(config, point, epsilon, spec, network)
+    epsilon = epsilon_schedule(config, point, kind.exploration_fraction(config, point))
+    shared = kind.program_options(config, [point]) if shared is None else shared
+    return kind.build_agent(config, point, epsilon, spec, network, **shared)
 
 
 def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None = None, network=None):
@@ -73,8 +76,11 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
             "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
             "(bins), or use a deep Q-network.")
     points = config.grid() if points is None else points
+    if not points:
+        raise QlearnError("The grid has no points: a hyperparameter is an empty list; give it at least one value.")
     check_metrics_memory(config, len(points))
-    agents = [agent_for(config, point, spec, network) for point in points]
+    shared = kind_of(config).program_options(config, points)  # every point's agent makes the same program
+    agents = [agent_for(config, point, spec, network, shared) for point in points]
     kind_of(config).check_memory(agents, spec, config.seeds * len(points))
     return env, points, agents
 

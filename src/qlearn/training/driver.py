@@ -10,6 +10,7 @@ import numpy as np
 
 from qlearn import timings
 from qlearn.divergence import check_finite_options
+from qlearn.errors import QlearnError
 from qlearn.training.build import prepare, resolve_config
 from qlearn.training.checkpoints import Progress, carry_on
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
@@ -22,7 +23,7 @@ from qlearn.training.result import TrainResult
 
 def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lane | None = None,
           chunk_log: list | None = None, on_chunk: Callable | None = None,
-          points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult:
+          points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult | list[TrainResult]:
     """Train every grid point on every seed in one compiled program.
 
     Args:
@@ -40,13 +41,22 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
             [B, *obs_shape] observations to [B, n_actions] values, or a `KerasQNetwork`.
 
     Returns:
-        a `TrainResult`.
+        a `TrainResult`; a list of them, one per combination, when structural `dqn` fields are
+        lists (`hidden=[(32,), (64, 64)]`: their lanes cannot stack, so each is a program of its
+        own, run one after another).
     """
     began = time.perf_counter()
     config = resolve_config(config, env, overrides)
     check_finite_options(config)  # a NaN or infinite option would train to NaN without a word
-    env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     kind = kind_of(config)
+    structures = kind.structures(config)
+    if structures is not None:
+        if resume is not None:
+            raise QlearnError("resume continues the lanes of one program, and a list in a structural dqn field "
+                              "makes one program per value; resume each value's run on its own.")
+        return [train(structure, env=env, on_chunk=on_chunk, points=points, network=network)
+                for structure in structures]
+    env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     if getattr(env, "is_host", False):
         return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
     params = env.default_params

@@ -2,6 +2,9 @@
 agent, the random baseline and a deep agent, as one table of hooks chosen once from the config.
 
     kind = kind_of(config)
+    kind.structures(...)        one config per program of a grid over the agent's structure
+    kind.build_agent(...)       the agent of one grid point
+    kind.lane_numbers(...)      the lanes' numbers, inputs of one compiled init (deep)
     kind.start_lane(...)        env state, obs, first action, running totals of a fresh lane
     kind.make_block(...)        one block of the compiled program (native envs)
     kind.train_host(...)        the whole host loop (Gymnasium envs)
@@ -30,11 +33,20 @@ class AgentKind:
     Attributes:
         name: "tabular", "random" or "deep".
         needs_table: the agent learns a Q-table, so the env's observations must be discrete.
-        compile_init: the agent's `init` is many small ops (a network): compile it, and when the
-            run has one grid point, start its lanes in the same program.
-        exploration_fraction: `(config) -> float` share of a step budget over which epsilon falls
-            linearly when no decay is given (0: no fall).
-        build_agent: `(config, point, epsilon, spec, network) -> agent` of one grid point.
+        structures: `(config) -> list[TrainConfig] | None` one config per combination of the
+            structural fields a grid lists (a deep agent's layer sizes, ...): their lanes cannot
+            stack, so each trains as a program of its own; None when the grid is one program.
+        exploration_fraction: `(config, point) -> float` share of a step budget over which epsilon
+            falls linearly when no decay is given (0: no fall).
+        program_options: `(config, points) -> dict` keyword arguments `build_agent` gives every
+            point's agent alike, so that they all make the same program (a deep agent's n-step
+            window over a grid of n_step).
+        build_agent: `(config, point, epsilon, spec, network, **program_options) -> agent` of one
+            grid point.
+        lane_numbers: `(config, agents) -> [L] pytree | None` the lanes' numeric hyperparameters
+            (grid point major), the inputs of ONE compiled init that starts every lane: a network's
+            init is many small ops, and a jit per point cost seconds. None: the agent states are
+            made per grid point, uncompiled, and stacked.
         start_lane: `(env, agent, agent_state, params, reset_key, act_key) -> (env_state, obs,
             action, episode_totals)` of a lane at the start of training.
         block_steps: `(agent) -> int` env steps of one block of the compiled program.
@@ -59,9 +71,11 @@ class AgentKind:
 
     name: str
     needs_table: bool
-    compile_init: bool
-    exploration_fraction: Callable[[TrainConfig], float]
+    structures: Callable[[TrainConfig], Any]
+    exploration_fraction: Callable[[TrainConfig, dict], float]
+    program_options: Callable[[TrainConfig, list], dict]
     build_agent: Callable[..., Any]
+    lane_numbers: Callable[[TrainConfig, list], Any]
     start_lane: Callable[..., tuple]
     block_steps: Callable[[Any], int]
     make_block: Callable[..., Callable]
@@ -78,8 +92,20 @@ class AgentKind:
     check_memory: Callable[..., None]
 
 
-def _no_fraction(config: TrainConfig) -> float:
+def _one_program(config: TrainConfig) -> None:
+    return None
+
+
+def _no_fraction(config: TrainConfig, point: dict) -> float:
     return 0.0
+
+
+def _no_options(config: TrainConfig, points: list) -> dict:
+    return {}
+
+
+def _no_numbers(config: TrainConfig, agents: list) -> None:
+    return None
 
 
 def _chunk_steps(config: TrainConfig) -> int:
@@ -133,8 +159,9 @@ def _tabular_kind(name: str, needs_table: bool) -> AgentKind:
     from qlearn.training.lanes import target_return_reached
 
     return AgentKind(
-        name=name, needs_table=needs_table, compile_init=False, exploration_fraction=_no_fraction,
-        build_agent=tabular_loop.build_agent, start_lane=tabular_loop.start_lane,
+        name=name, needs_table=needs_table, structures=_one_program, exploration_fraction=_no_fraction,
+        program_options=_no_options, build_agent=tabular_loop.build_agent, lane_numbers=_no_numbers,
+        start_lane=tabular_loop.start_lane,
         block_steps=lambda agent: BLOCK_STEPS, make_block=tabular_loop.make_block, chunk_length=_chunk_steps,
         lane_stats=tabular_loop.lane_stats if needs_table else tabular_loop.counter_stats,
         summariser=target_return_reached, train_host=train_host,
@@ -152,9 +179,10 @@ def _deep_kind() -> AgentKind:
     from qlearn.training.host_deep_loop import train_host_deep
 
     return AgentKind(
-        name="deep", needs_table=False, compile_init=True,
-        exploration_fraction=lambda config: config.dqn_config().exploration_fraction,
-        build_agent=deep_loop.build_agent, start_lane=deep_loop.start_lane, block_steps=deep_loop.block_steps,
+        name="deep", needs_table=False, structures=deep_loop.structures,
+        exploration_fraction=deep_loop.exploration_fraction, program_options=deep_loop.program_options,
+        build_agent=deep_loop.build_agent, lane_numbers=deep_loop.lane_numbers,
+        start_lane=deep_loop.start_lane, block_steps=deep_loop.block_steps,
         make_block=deep_loop.make_block, chunk_length=deep_loop.chunk_length, lane_stats=deep_loop.lane_stats,
         summariser=GreedyEvaluations, train_host=train_host_deep,
         save_state=agent_files.save_network, load_state=agent_files.load_network,

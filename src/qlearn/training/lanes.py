@@ -47,8 +47,9 @@ class Lane:
         return self.agent.episode
 
 
-def init_lane(env, agent, kind, params, key: jax.Array, episodes: int, agent_state=None) -> Lane:
-    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made here).
+def init_lane(env, agent, kind, params, key: jax.Array, episodes: int, agent_state=None, numbers=None) -> Lane:
+    """A lane at the start of training (`agent_state`: a fresh state made beforehand, else made
+    here, from the lane's `numbers` when its kind has them, see `AgentKind.lane_numbers`).
 
     `episodes` is the number of metric rows (the episode budget); `kind` the agent's kind
     (`qlearn.training.kinds`), whose `start_lane` makes its env state, obs and first action (a
@@ -56,7 +57,7 @@ def init_lane(env, agent, kind, params, key: jax.Array, episodes: int, agent_sta
     """
     key, reset_key, agent_key, act_key = jax.random.split(key, 4)
     if agent_state is None:
-        agent_state = agent.init(agent_key, env.spec)
+        agent_state = agent.init(agent_key, env.spec) if numbers is None else agent.init(agent_key, env.spec, numbers)
     env_state, obs, action, totals = kind.start_lane(env, agent, agent_state, params, reset_key, act_key)
     return Lane(
         agent=agent_state, env_state=env_state, obs=obs, action=action, episode_totals=totals,
@@ -65,37 +66,47 @@ def init_lane(env, agent, kind, params, key: jax.Array, episodes: int, agent_sta
     )
 
 
-def initial_agent_states(config: TrainConfig, env, agents, compile_init: bool = False):
-    """Fresh agent states [L] of every lane (grid point major, seed minor), from the same agent
-    keys `init_lane` splits off each seed's key (`compile_init`: jit the init, see `AgentKind`)."""
-    keys = jax.random.split(jax.random.key(config.seed), config.seeds)
-    agent_keys = jax.vmap(lambda k: jax.random.split(k, 4)[2])(keys)
-    def init_all(agent):
-        init = jax.vmap(lambda k: agent.init(k, env.spec))
-        # A network's init is many small ops: run eagerly each is compiled on its own (seconds).
-        return (jax.jit(init) if compile_init else init)(agent_keys)
+def lane_keys(config: TrainConfig, n_points: int) -> jax.Array:
+    """[n_points * seeds] the lanes' keys: grid point major, the same seeds at every point."""
+    return jnp.tile(jax.random.split(jax.random.key(config.seed), config.seeds), n_points)
 
-    per_point = [init_all(a) for a in agents]
-    try:
-        return stack(per_point)
-    except ValueError as error:
-        raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
+
+def initial_agent_states(config: TrainConfig, env, agents, kind):
+    """Fresh agent states [L] of every lane (grid point major, seed minor), from the same agent
+    keys `init_lane` splits off each lane's key; `kind`: the agents' kind (`AgentKind`)."""
+    agent_keys = jax.vmap(lambda k: jax.random.split(k, 4)[2])(lane_keys(config, 1))  # [seeds]
+    numbers = stacked_points(kind.lane_numbers, config, agents)
+    if numbers is not None:
+        # One compiled init for every lane, the points' numbers as its inputs.
+        init = jax.jit(jax.vmap(lambda k, n: agents[0].init(k, env.spec, n)))
+        return init(jnp.tile(agent_keys, len(agents)), numbers)
+    return stacked_points(stack, [jax.vmap(lambda k: a.init(k, env.spec))(agent_keys) for a in agents])
 
 
 def initial_lanes(config: TrainConfig, env, agents, kind) -> Lane:
     """Every lane at the start of training: grid point major, seeds as common random numbers."""
     params = env.default_params
-    keys = jax.random.split(jax.random.key(config.seed), config.seeds)
-    if kind.compile_init and len(agents) == 1:
-        # One compile that makes the network and the lanes together (two cost seconds more).
-        start = jax.jit(jax.vmap(lambda k: init_lane(env, agents[0], kind, params, k, config.episodes)))
-        return start(keys)
+    keys = lane_keys(config, len(agents))
+    numbers = stacked_points(kind.lane_numbers, config, agents)
+    if numbers is not None:
+        # One compile that makes the networks and the lanes of every grid point together (two
+        # cost seconds more); the points' numbers are its inputs.
+        start = jax.jit(jax.vmap(lambda k, n: init_lane(env, agents[0], kind, params, k, config.episodes, numbers=n)))
+        return start(keys, numbers)
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
-    agent_states = initial_agent_states(config, env, agents, kind.compile_init)
-    lane_keys = jnp.tile(keys, len(agents))  # grid point major, the same seeds at every point
+    agent_states = initial_agent_states(config, env, agents, kind)
     start = jax.jit(jax.vmap(lambda k, s: init_lane(env, agents[0], kind, params, k, config.episodes, s)))
-    return start(lane_keys, agent_states)
+    return start(keys, agent_states)
+
+
+def stacked_points(stack_fn, *args):
+    """`stack_fn(*args)`, which stacks the grid points' pytrees: a mismatch (schedules of unequal
+    kinds) as one sentence."""
+    try:
+        return stack_fn(*args)
+    except ValueError as error:
+        raise QlearnError(f"These grid points cannot train together ({error}); keep schedules of one kind.") from None
 
 
 def stack(trees: list) -> Any:

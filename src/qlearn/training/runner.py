@@ -236,6 +236,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         from qlearn.run_folder import open_for_writing
         from qlearn.training.build import prepare, resolve_config
         from qlearn.training.driver import train
+        from qlearn.training.kinds import kind_of
 
     started = time.perf_counter()
     trackers.check(track)
@@ -245,6 +246,9 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
     else:
         config = resolve_config(config, None, overrides)
     check_finite_options(config)
+    if kind_of(config).structures(config) is not None:
+        raise QlearnError("A list in a structural dqn field (hidden, dueling, ...) makes one program per value, and a "
+                          "run folder holds one; tune over it with qlearn.tune.tune, or run each value on its own.")
     env, points, agents = prepare(config)
     target = resume if resume is not None else Path(out) if out is not None else runs.default_run_dir(config)
     latest, interrupted = {}, None
