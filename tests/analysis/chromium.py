@@ -143,16 +143,22 @@ def check_page(executable: str, page: Path, screenshot: Path) -> dict:
         shot = browser.call("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True},
                             session=session)
         screenshot.write_bytes(base64.b64decode(shot["data"]))
-        errors = []
-        for event in browser.events:
-            method, params = event.get("method"), event.get("params", {})
-            if method == "Runtime.exceptionThrown":
-                errors.append(params["exceptionDetails"].get("text"))
-            elif method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
-                errors.append(json.dumps(params.get("args")))
-            elif method == "Log.entryAdded" and params["entry"].get("level") == "error":
-                errors.append(params["entry"].get("text"))
+        errors = console_errors(browser.events)
     return {"images": images, "errors": errors, "title": title}
+
+
+def console_errors(events: list[dict]) -> list[str]:
+    """The uncaught exceptions, console errors and error log entries among DevTools `events`."""
+    errors = []
+    for event in events:
+        method, params = event.get("method"), event.get("params", {})
+        if method == "Runtime.exceptionThrown":
+            errors.append(params["exceptionDetails"].get("text"))
+        elif method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
+            errors.append(json.dumps(params.get("args")))
+        elif method == "Log.entryAdded" and params["entry"].get("level") == "error":
+            errors.append(f"{params['entry'].get('text')} {params['entry'].get('url', '')}".strip())
+    return errors
 
 
 def cli_screenshot(executable: str, page: Path, screenshot: Path, window=(1200, 2000)) -> subprocess.CompletedProcess:

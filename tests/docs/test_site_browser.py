@@ -99,16 +99,7 @@ def open_page(driver, session, url: str) -> list[str]:
     driver.wait_for("Page.loadEventFired", session=session)
     time.sleep(0.2)  # let scripts started by the load event report
     driver.call("Runtime.evaluate", {"expression": "1"}, session=session)  # drains pending events
-    errors = []
-    for event in driver.events:
-        method, params = event.get("method"), event.get("params", {})
-        if method == "Runtime.exceptionThrown":
-            errors.append(params["exceptionDetails"].get("text"))
-        elif method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
-            errors.append(json.dumps(params.get("args")))
-        elif method == "Log.entryAdded" and params["entry"].get("level") == "error":
-            errors.append(f"{params['entry'].get('text')} {params['entry'].get('url', '')}")
-    return errors
+    return chromium.console_errors(driver.events)
 
 
 class _Anchors(html.parser.HTMLParser):
