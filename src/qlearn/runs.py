@@ -119,7 +119,7 @@ def run_record(result, status: str) -> dict[str, Any]:
 def save_checkpoint(result, path: Path) -> None:
     """Write checkpoint.npz (everything the run's future depends on, `qlearn.training.checkpoints`),
     then run.json with status "running"."""
-    from qlearn.training import checkpoints
+    import qlearn.training.checkpoints as checkpoints
 
     checkpoints.write(result, path)
     write_json(path / "run.json", run_record(result, "running"))
@@ -131,7 +131,7 @@ def save_result(result, path: Path, summary: dict[str, Any] | None, status: str 
     then metrics.csv, the agent's state (its kind's files) and summary.json, then run.json last
     (a run is never called finished with a file missing; `qlearn.storage.write_checkpoint_first`)."""
     from qlearn.storage import write_checkpoint_first
-    from qlearn.training import checkpoints
+    import qlearn.training.checkpoints as checkpoints
     from qlearn.training.kinds import kind_of
 
     def write_metrics():
@@ -287,7 +287,7 @@ def read_summary(path: Path) -> dict[str, Any] | None:
 def load_checkpoint(path: Path, config: TrainConfig, env, agents, record: dict[str, Any] | None = None):
     """The `qlearn.training.checkpoints.Progress` saved in checkpoint.npz, checked against a fresh run
     of `config` (`record`: run.json, whose chunk log an older checkpoint lacks)."""
-    from qlearn.training import checkpoints
+    import qlearn.training.checkpoints as checkpoints
     from qlearn.training.kinds import kind_of
     from qlearn.training.lanes import initial_lanes
 

@@ -265,7 +265,7 @@ def read_msgpack(path, *, max_bytes: int = ARRAY_MAX_BYTES, template: Any = None
         got = np.asarray(got)
         if got.shape != np.shape(want) or got.dtype.kind not in NUMBER_KINDS:
             raise _fail(path, what, f"holds an array of shape {got.shape} and type {got.dtype} where "
-                                    f"{np.shape(want)} numbers are expected", "was it copied from another run?")
+                                    f"{np.shape(want)} numbers are expected", "it may come from a run of another network")
         if got.dtype.kind == "f" and not np.all(np.isfinite(got)):
             raise _fail(path, what, "holds NaN or infinite parameters", "the training diverged")
     return restored

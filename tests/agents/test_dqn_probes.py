@@ -124,7 +124,7 @@ def test_a_flax_module_of_ones_own_replaces_the_mlp(tmp_path):
     runs.save_result(result, tmp_path, summary=None)
     with pytest.raises(QlearnError, match="network of the user's own"):
         runs.load(tmp_path)
-    with pytest.raises(QlearnError, match="other shapes"):  # a different network than the run's
+    with pytest.raises(QlearnError, match="numbers are expected"):  # a different network than the run's
         runs.load(tmp_path, network=TwoHeads(n_actions=2))
     loaded = runs.load(tmp_path, network=TwoHeads(n_actions=4), params="final")
     np.testing.assert_allclose(loaded.qtable, q_tables(result), rtol=1e-6)

@@ -131,7 +131,8 @@ def test_no_cache_writes_nothing(tmp_path):
 
 def test_the_users_own_jax_cache_folder_wins(tmp_path):
     ours, theirs = tmp_path / "ours", tmp_path / "theirs"
-    run(ours, JAX_COMPILATION_CACHE_DIR=str(theirs))
+    # JAX's own threshold would skip programs that compile in under a second; the user asks for all
+    run(ours, JAX_COMPILATION_CACHE_DIR=str(theirs), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     assert not ours.exists() and list(theirs.iterdir())
 
 

@@ -15,7 +15,7 @@ from qlearn.errors import QlearnError
 
 def test_algos_explorations_and_env_ids_match_the_library():
     assert _api.ALGOS == agents.ALGOS and _api.DEEP_ALGOS == agents.DEEP_ALGOS
-    assert _api.TUNABLE_ALGOS == RULES
+    assert _api.TUNABLE_ALGOS == (*RULES, *agents.DEEP_ALGOS)  # the deep agents tune too
     assert _api.EXPLORATIONS == exploration.STRATEGIES and _api.TIE_BREAKS == exploration.TIE_BREAKS
     assert _api.ENV_ALIASES == registry.ALIASES and _api.NATIVE_ENV_IDS == registry.native_ids()
 

@@ -136,7 +136,7 @@ def test_bad_input_gets_one_sentence_and_exit_2(workdir, quickstart):
     corrupt = workdir / "corrupt"
     corrupt.mkdir(exist_ok=True)
     (corrupt / "run.json").write_text("{not json")
-    assert_refused(run("eval", corrupt, cwd=workdir), "unreadable")
+    assert_refused(run("eval", corrupt, cwd=workdir), "not valid json", "damaged")
     assert_refused(run("eval", workdir / "missing", cwd=workdir), "not a folder")
 
 

@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 import typer
 
-from qlearn import timings
+import qlearn.timings as timings
 
 PROFILE_HELP = "Print where the time went (import, compile, train, evaluate, save) as a table on stderr."
 _job: dict[str, Any] = {"stopwatch": None, "timings": None}

@@ -88,7 +88,7 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
 def check_metrics_memory(config: TrainConfig, n_points: int) -> None:
     """Refuse, in one sentence, per-episode metrics (seeds x grid points x episodes rows) that
     cannot fit in memory, before anything is allocated."""
-    from qlearn import limits
+    import qlearn.limits as limits
 
     nbytes = limits.metrics_bytes(config.seeds, n_points, config.episodes, len(METRIC_COLUMNS))
     limits.check_fits(nbytes, f"the per-episode metrics of {config.seeds:,} seeds x {n_points:,} grid points x "

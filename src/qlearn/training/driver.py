@@ -8,7 +8,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn import timings
+import qlearn.timings as timings
 from qlearn.divergence import check_finite_options
 from qlearn.errors import QlearnError
 from qlearn.training.build import prepare, resolve_config

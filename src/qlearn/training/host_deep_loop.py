@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn import timings
+import qlearn.timings as timings
 from qlearn.agents.base import Transition
 from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS

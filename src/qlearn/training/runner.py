@@ -224,7 +224,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
             finite checkpoint is kept).
         StorageError: the disk is full or the folder unwritable (the last complete checkpoint is kept).
     """
-    from qlearn import timings
+    import qlearn.timings as timings
 
     stopwatch = timings.Stopwatch()
     with timings.phase("import"):  # the library, the first time a process trains
