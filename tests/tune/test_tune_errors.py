@@ -51,3 +51,24 @@ def test_a_missing_tracker_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mlflow" else real(name, *a))
     with pytest.raises(QlearnError, match=r"MLflow is not installed; pip install 'qlearn\[track\]'\."):
         tune("Taxi-v4", "q-learning", {"alpha": [0.1]}, track="mlflow", out=tmp_path / "out")
+
+
+def test_a_tuning_folder_has_one_writer(tmp_path):
+    """While one process holds a tuning folder, a second tune into it is refused naming the holder,
+    and nothing of the first is touched; once it is free the tune runs and leaves no lock behind."""
+    from qlearn.errors import RunFolderBusy
+    from qlearn.run_folder import RunFolderLock, lock_path
+
+    out = tmp_path / "tune"
+    out.mkdir()
+    (out / "mine.txt").write_text("the holder's file")
+    with RunFolderLock(out):
+        with pytest.raises(RunFolderBusy, match=str(__import__("os").getpid())):
+            tune("FrozenLake-v1", "q-learning", {"alpha": [0.1, 0.5]}, seeds=2, episodes=50, eval_episodes=5,
+                 out=out, overwrite=True)
+    assert (out / "mine.txt").read_text() == "the holder's file" and not (out / "tune.json").exists()
+    fresh = tmp_path / "fresh"
+    result = tune("FrozenLake-v1", "q-learning", {"alpha": [0.1, 0.5]}, seeds=2, episodes=50, eval_episodes=5,
+                  out=fresh)
+    assert (fresh / "tune.json").is_file() and len(result.trials) == 2
+    assert not lock_path(fresh).exists()

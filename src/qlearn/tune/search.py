@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 from qlearn.errors import QlearnError
+from qlearn.run_folder import RunFolderLock
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.training.build import resolve_config
 from qlearn.training.config import TrainConfig, validate
@@ -91,53 +93,55 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
             points = points[:n_trials]
         for group in by_structure(points):  # an impossible layout is refused before anything is written
             with_structure(config, split_point(group[0])[0])
-    root = None
-    if save:
-        import qlearn.runs as runs
+    with contextlib.ExitStack() as holding:  # the tuning folder's lock, held until tune.json is written
+        root = None
+        if save:
+            import qlearn.runs as runs
 
-        root = runs.prepare_run_dir(Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}"),
-                                    overwrite)
-    tracker = None
-    if track is not None:
-        from qlearn.trackers import compose, make_tracker
+            target = Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}")
+            holding.enter_context(RunFolderLock(target))  # one writer: a second tune here is refused, naming this pid
+            root = runs.prepare_run_dir(target, overwrite)
+        tracker = None
+        if track is not None:
+            from qlearn.trackers import compose, make_tracker
 
-        if root is None:
-            raise QlearnError("Tracking needs a tuning folder; leave save=True.")
-        tracker = make_tracker(track, root, {**config.to_dict(), "backend": backend, "metric": metric,
-                                             "space": str(space)}, experiment=f"tune-{env}")
-        on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
+            if root is None:
+                raise QlearnError("Tracking needs a tuning folder; leave save=True.")
+            tracker = make_tracker(track, root, {**config.to_dict(), "backend": backend, "metric": metric,
+                                                 "space": str(space)}, experiment=f"tune-{env}")
+            on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
 
-    if backend == "optuna":
-        from qlearn.tune.backends import run_optuna
+        if backend == "optuna":
+            from qlearn.tune.backends import run_optuna
 
-        trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
-    else:
-        trials, info = run_programs(config, points, metric, eval_episodes, root, backend, on_chunk,
-                                    address=address, trials_per_task=trials_per_task)
-    ranked = rank(trials, metric)
-    if not ranked or ranked[0].state != "complete":
-        raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
-    result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
-                        out=None if root is None else str(root), wall_seconds=time.perf_counter() - started,
-                        info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
-                              "search": "tpe" if backend == "optuna" else search,
-                              "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
-                              "space_source": space_source,
-                              **info})
-    if root is not None:
-        from qlearn.runs import write_json
+            trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
+        else:
+            trials, info = run_programs(config, points, metric, eval_episodes, root, backend, on_chunk,
+                                        address=address, trials_per_task=trials_per_task)
+        ranked = rank(trials, metric)
+        if not ranked or ranked[0].state != "complete":
+            raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
+        result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
+                            out=None if root is None else str(root), wall_seconds=time.perf_counter() - started,
+                            info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
+                                  "search": "tpe" if backend == "optuna" else search,
+                                  "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
+                                  "space_source": space_source,
+                                  **info})
+        if root is not None:
+            from qlearn.runs import write_json
 
-        write_json(root / "tune.json", {"kind": "qlearn-tune", **result.to_dict()})
-    if tracker is not None:
-        for trial in ranked:
-            if trial.state == "complete":
-                tracker.log({"trial/iqm": trial.iqm, "trial/ci_low": trial.ci[0], "trial/ci_high": trial.ci[1]},
-                            trial.number)
-        tracker.log_summary({"best": {"iqm": result.best.iqm, "ci_low": result.best.ci[0],
-                                      "ci_high": result.best.ci[1], "number": result.best.number,
-                                      **result.best.params}, "wall_seconds": result.wall_seconds})
-        tracker.close()
-    return result
+            write_json(root / "tune.json", {"kind": "qlearn-tune", **result.to_dict()})
+        if tracker is not None:
+            for trial in ranked:
+                if trial.state == "complete":
+                    tracker.log({"trial/iqm": trial.iqm, "trial/ci_low": trial.ci[0], "trial/ci_high": trial.ci[1]},
+                                trial.number)
+            tracker.log_summary({"best": {"iqm": result.best.iqm, "ci_low": result.best.ci[0],
+                                          "ci_high": result.best.ci[1], "number": result.best.number,
+                                          **result.best.params}, "wall_seconds": result.wall_seconds})
+            tracker.close()
+        return result
 
 
 def tune_config(base: TrainConfig, fixed: dict[str, Any]) -> TrainConfig:
