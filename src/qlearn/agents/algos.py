@@ -1,5 +1,8 @@
-"""The names of the learning rules, importable without JAX (the CLI and config validation read them)."""
+"""The names of the learning rules and their choices, importable without JAX or NumPy (the CLI and
+config validation read them)."""
 
 TABULAR_RULES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 DEEP_ALGOS = ("q-network", "dqn")
 ALGOS = (*TABULAR_RULES, "random", *DEEP_ALGOS)
+EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
+TIE_BREAKS = ("random", "first")

@@ -104,13 +104,12 @@ def play(*args, **kwargs):
     return play_run(*args, **kwargs)
 
 
-# -- jax-free stand-ins (MERGE: the library's jax-free config and run-record modules) -----------
-# qlearn.agents.ALGOS / DEEP_ALGOS and training.validate's explorations and tie breaks.
-DEEP_ALGOS = ("q-network", "dqn")
-ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "random", *DEEP_ALGOS)
-TUNABLE_ALGOS = ("q-learning", "sarsa", "expected-sarsa", "double-q", "q-network", "dqn")
-EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
-TIE_BREAKS = ("random", "first")
+# -- the names the CLI checks before JAX starts ---------------------------------------------------
+# The algos, explorations and tie breaks come from the library's own names module; the env ids
+# below are stand-ins, because qlearn.envs.registry imports the (JAX) envs themselves.
+from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, TABULAR_RULES, TIE_BREAKS  # noqa: E402
+
+TUNABLE_ALGOS = (*TABULAR_RULES, *DEEP_ALGOS)
 # qlearn.envs.registry: every native id is also a Gymnasium id; these older ids are qlearn's own.
 NATIVE_ENV_IDS = ("Taxi-v4", "FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalkingSlippery-v1",
                   "CartPole-v1", "CartPole-v0", "MountainCar-v0", "Acrobot-v1", "Pendulum-v1")

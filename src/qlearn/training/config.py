@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from qlearn.agents.algos import ALGOS, DEEP_ALGOS
+from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, TIE_BREAKS
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
 
@@ -24,8 +24,6 @@ BLOCK_STEPS = 256
 # Columns of the per-episode metrics array.
 METRIC_COLUMNS = ("return", "length", "terminated", "truncated", "penalties", "success")
 GRID_PARAMS = ("alpha", "gamma", "epsilon", "epsilon_decay", "epsilon_min", "temperature", "initial_q")
-EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
-TIE_BREAKS = ("random", "first")
 
 
 @dataclasses.dataclass(frozen=True)
