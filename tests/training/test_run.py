@@ -80,12 +80,8 @@ def test_run_writes_the_folder_qlearn_train_writes(small_run, tmp_path):
                "--eval-episodes", "20", "--out", str(tmp_path / "cli"), "--json"]
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     config = TrainConfig(**{**SMALL, "chunk_steps": TrainConfig().chunk_steps})  # the CLI's chunk length
-    # A program loaded from the persistent compilation cache can differ from a fresh compile in the
-    # last bits of a float (XLA:CPU's serialized executables), so both sides use cached programs:
-    # the CLI once to fill the cache, then qlearn.run here and the CLI again are compared.
-    warm_up = subprocess.run([*command[:-2], str(tmp_path / "warm-up"), "--json"], capture_output=True, text=True,
-                             env=env, timeout=300)
-    assert warm_up.returncode == 0, warm_up.stderr
+    # Bit-equal because this process starts XLA as the CLI does (tests/conftest.py imports qlearn
+    # first): with another CPU device count a lane's arithmetic, and so its last bits, differ.
     mine = run(config, out=tmp_path / "api", progress=False)
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr
