@@ -60,18 +60,21 @@ def mabwiser_online_rate(name, decisions, seed):
     return decisions / (time.perf_counter() - started)
 
 
-def mabwiser_batched_rate(name, batches, seed):
+def mabwiser_batched_rate(name, batches, seed, rates=RATES, batch=BATCH):
+    """Decisions/s of one MABWiser bandit on Bernoulli arms `rates`, `batches` x (predict `batch`
+    decisions, then one `partial_fit` of them); the bandit's construction is not timed."""
     from mabwiser.mab import MAB
 
+    rates = np.asarray(rates)
     rng = np.random.default_rng(seed)
-    mab = MAB(arms=list(range(N_ARMS)), learning_policy=mabwiser_policy(name), seed=seed)
-    mab.fit(decisions=list(range(N_ARMS)), rewards=[0] * N_ARMS)
-    dummy = np.zeros((BATCH, 1))
+    mab = MAB(arms=list(range(len(rates))), learning_policy=mabwiser_policy(name), seed=seed)
+    mab.fit(decisions=list(range(len(rates))), rewards=[0] * len(rates))
+    dummy = np.zeros((batch, 1))
     started = time.perf_counter()
     for _ in range(batches):
         arms = np.asarray(mab.predict(dummy))
-        mab.partial_fit(arms, (rng.random(BATCH) < RATES[arms]).astype(int))
-    return batches * BATCH / (time.perf_counter() - started)
+        mab.partial_fit(arms, (rng.random(batch) < rates[arms]).astype(int))
+    return batches * batch / (time.perf_counter() - started)
 
 
 def contexts_and_clicks(env, n, seed):

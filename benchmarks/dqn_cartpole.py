@@ -38,13 +38,10 @@ Needs the bench extra and torch (not listed in the extra, pick your own build):
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
-import importlib.util
 import json
 import math
 import os
-import statistics
 import sys
 import time
 
@@ -56,21 +53,14 @@ import numpy as np
 from qlearn.evaluation import evaluate
 from qlearn.presets import apply_preset
 from qlearn.training import TrainConfig, train
+# SB3's side lives apart, without JAX, so that `benchmarks/overhead.py` can time it in a process of its own.
+from sb3_cartpole import SB3_SIZES, THRESHOLD, median_or_none, progress, sb3_available, sb3_run, sb3_summary
 
-THRESHOLD = 475.0
 TARGET_SPEEDUP_8_VS_1 = 1.5
-# rl-baselines3-zoo hyperparams/dqn.yml, CartPole-v1 (zoo commit ce95481b).
-ZOO_CARTPOLE = {"learning_rate": 2.3e-3, "batch_size": 64, "buffer_size": 100_000, "learning_starts": 1000,
-                "gamma": 0.99, "target_update_interval": 10, "train_freq": 256, "gradient_steps": 128,
-                "exploration_fraction": 0.16, "exploration_final_eps": 0.04,
-                "policy_kwargs": {"net_arch": [256, 256]}}
-ZOO_N_TIMESTEPS = 50_000
 SIZES = {
-    "full": {"steps": None, "eval_every": None, "eval_episodes": 100, "sb3_steps": ZOO_N_TIMESTEPS,
-             "sb3_eval_every": 5000, "speed_steps": 20_000, "others_steps": None},
+    "full": {**SB3_SIZES["full"], "steps": None, "eval_every": None, "speed_steps": 20_000, "others_steps": None},
     # A smoke test: a few seconds of training (compiling dominates), nothing is expected to solve.
-    "quick": {"steps": 3000, "eval_every": 1000, "eval_episodes": 10, "sb3_steps": 3000,
-              "sb3_eval_every": 1000, "speed_steps": 2000, "others_steps": 2000},
+    "quick": {**SB3_SIZES["quick"], "steps": 3000, "eval_every": 1000, "speed_steps": 2000, "others_steps": 2000},
 }
 OTHERS = {"MountainCar-v0": ("mountaincar", -110.0), "Acrobot-v1": ("acrobot", -100.0)}
 
@@ -79,15 +69,6 @@ def _num(x):
     """A JSON-friendly number (nan -> None)."""
     x = float(x)
     return None if math.isnan(x) else x
-
-
-def _progress(message: str) -> None:
-    print(f"[dqn_cartpole {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def _median(values):
-    values = [v for v in values if v is not None and not math.isnan(v)]
-    return statistics.median(values) if values else None
 
 
 def qlearn_config(env: str, preset: str, seeds: int, size: dict, *, steps: int | None = None,
@@ -109,7 +90,7 @@ def qlearn_run(env: str, preset: str, seeds: int, size: dict, threshold: float,
                early_stop: bool = True) -> dict:
     """Train the preset on `seeds` seeds in one program and evaluate each seed's best parameters."""
     config = qlearn_config(env, preset, seeds, size, early_stop=early_stop)
-    _progress(f"qlearn {preset} preset on {env}, {seeds} seeds")
+    progress(f"qlearn {preset} preset on {env}, {seeds} seeds")
     began = time.perf_counter()
     result = train(config)
     wall = time.perf_counter() - began
@@ -138,7 +119,7 @@ def qlearn_run(env: str, preset: str, seeds: int, size: dict, threshold: float,
         "per_seed_time_to_solve": first_solve_s, "per_seed_solve_step": first_solve_step,
         "per_seed_fresh_return": fresh, "per_seed_solved": solved,
         "solved_fraction": sum(solved) / len(solved),
-        "median_time_to_solve": _median(first_solve_s),
+        "median_time_to_solve": median_or_none(first_solve_s),
         "eval_log": [{"step": e["step"], "seconds": e["seconds"], "mean_return": e["mean_return"]}
                      for e in result.eval_log],
     }
@@ -148,88 +129,11 @@ def speed_run(seeds: int, steps: int, size: dict) -> dict:
     """Aggregate agent env-steps/s of `seeds` seeds, early stop off, compile excluded."""
     config = qlearn_config("CartPole-v1", "cartpole", seeds, size, steps=steps, early_stop=False)
     config = dataclasses.replace(config, eval_every=steps)  # one evaluation, at the end (not timed)
-    _progress(f"qlearn speed, {seeds} seed(s) x {steps:,} steps")
+    progress(f"qlearn speed, {seeds} seed(s) x {steps:,} steps")
     result = train(config)
     return {"seeds": seeds, "steps_per_seed": steps, "env_steps": result.env_steps,
             "compile_seconds": result.compile_seconds, "train_seconds": result.train_seconds,
             "steps_per_s": result.env_steps / result.train_seconds}
-
-
-def sb3_available() -> bool:
-    return all(importlib.util.find_spec(name) is not None for name in ("torch", "stable_baselines3"))
-
-
-def sb3_run(seed: int, size: dict, early_stop: bool = True) -> dict:
-    """One SB3 DQN seed with the zoo's CartPole-v1 hyperparameters and an EvalCallback-like solve check."""
-    import gymnasium
-    import torch
-    from stable_baselines3 import DQN
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    torch.set_num_threads(1)
-    episodes, every = size["eval_episodes"], size["sb3_eval_every"]
-
-    def eval_env(offset: int):
-        # 10 envs side by side: the same 100 episodes, with batched predict calls.
-        n = min(10, episodes)
-        venv = DummyVecEnv([lambda: Monitor(gymnasium.make("CartPole-v1")) for _ in range(n)])
-        venv.seed(seed + offset)
-        return venv
-
-    class SolveCallback(BaseCallback):
-        def __init__(self, began: float):
-            super().__init__()
-            self.began, self.env = began, eval_env(10_000)
-            self.log, self.best, self.best_state = [], -math.inf, None
-            self.solved_seconds, self.solved_step, self.eval_seconds = None, None, 0.0
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps % every:
-                return True
-            started = time.perf_counter()
-            mean, _ = evaluate_policy(self.model, self.env, n_eval_episodes=episodes, deterministic=True)
-            self.eval_seconds += time.perf_counter() - started
-            now = time.perf_counter() - self.began
-            self.log.append({"step": self.num_timesteps, "seconds": now, "mean_return": float(mean)})
-            if mean > self.best:
-                self.best, self.best_state = float(mean), copy.deepcopy(self.model.policy.state_dict())
-            if mean >= THRESHOLD and self.solved_step is None:
-                self.solved_seconds, self.solved_step = now, self.num_timesteps
-                return not early_stop
-            return True
-
-    _progress(f"SB3 DQN seed {seed}")
-    began = time.perf_counter()
-    env = gymnasium.make("CartPole-v1")
-    model = DQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **ZOO_CARTPOLE)
-    callback = SolveCallback(began)
-    model.learn(total_timesteps=size["sb3_steps"], callback=callback)
-    wall = time.perf_counter() - began
-    fresh = None
-    if callback.best_state is not None:  # the best model on fresh episodes (not timed)
-        model.policy.load_state_dict(callback.best_state)
-        fresh, _ = evaluate_policy(model, eval_env(20_000), n_eval_episodes=episodes, deterministic=True)
-    return {"seed": seed, "wall_seconds": wall, "env_steps": int(model.num_timesteps),
-            "eval_seconds": callback.eval_seconds, "best_return": callback.best,
-            "best_step": max(callback.log, key=lambda e: e["mean_return"])["step"] if callback.log else None,
-            "solved": callback.solved_step is not None, "time_to_solve": callback.solved_seconds,
-            "solve_step": callback.solved_step, "fresh_best_return": None if fresh is None else float(fresh),
-            "fresh_solved": bool(fresh is not None and fresh >= THRESHOLD), "eval_log": callback.log}
-
-
-def sb3_summary(runs: list[dict]) -> dict:
-    return {"seeds": len(runs), "wall_seconds": sum(r["wall_seconds"] for r in runs),
-            "env_steps": sum(r["env_steps"] for r in runs),
-            "eval_seconds": sum(r["eval_seconds"] for r in runs),
-            "solved_fraction": sum(r["solved"] for r in runs) / len(runs),
-            "fresh_solved_fraction": sum(r["fresh_solved"] for r in runs) / len(runs),
-            "median_time_to_solve": _median([r["time_to_solve"] for r in runs]),
-            "median_wall_per_seed": statistics.median(r["wall_seconds"] for r in runs),
-            "torch_threads": 1, "hyperparameters": {**ZOO_CARTPOLE, "n_timesteps": ZOO_N_TIMESTEPS},
-            "runs": runs}
 
 
 def _plain(x):
@@ -260,7 +164,7 @@ def measure(args) -> dict:
     if len(runs) > 1:
         for key in ("wall_seconds", "compile_seconds", "train_seconds", "env_steps", "solved_fraction",
                     "median_time_to_solve"):
-            q[key] = _median([r[key] for r in runs])
+            q[key] = median_or_none([r[key] for r in runs])
         q["repeats"] = [{k: r[k] for k in ("wall_seconds", "env_steps", "solved_fraction", "median_time_to_solve",
                                            "per_seed_time_to_solve", "per_seed_best_return")} for r in runs]
     results["qlearn"] = q

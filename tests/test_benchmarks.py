@@ -1,4 +1,9 @@
-"""The benchmarks run with `--quick` and print sane numbers."""
+"""The benchmarks run with `--quick` and print sane numbers.
+
+The benchmarks run under this interpreter, or under `$QLEARN_BENCH_PYTHON` when set (one with the
+peers installed, e.g. `QLEARN_BENCH_PYTHON=/work/venv-bench/bin/python`), so that the peers' code
+paths run too; without the peers those tests check that they are skipped cleanly.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +13,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
+PYTHON = os.environ.get("QLEARN_BENCH_PYTHON") or sys.executable
+
+
+def importable(*modules: str) -> bool:
+    """Whether the benchmarks' interpreter can import every one of `modules`."""
+    check = f"import importlib.util, sys; sys.exit(any(importlib.util.find_spec(m) is None for m in {modules!r}))"
+    return subprocess.run([PYTHON, "-c", check], capture_output=True).returncode == 0
 
 
 def run_benchmark(name: str, *args: str) -> subprocess.CompletedProcess:
@@ -17,7 +31,7 @@ def run_benchmark(name: str, *args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
     env.pop("XLA_FLAGS", None)  # let the benchmark's qlearn import pick the device count itself
-    return subprocess.run([sys.executable, str(BENCHMARKS / name), *args], cwd=ROOT, env=env,
+    return subprocess.run([PYTHON, str(BENCHMARKS / name), *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=600)
 
 
@@ -55,19 +69,81 @@ def test_dqn_cartpole_needs_sb3_or_skip(monkeypatch):
 
 
 def test_overhead_quick():
-    """The overhead benchmark runs a job cold then warm in fresh processes and reads their compiling."""
-    done = run_benchmark("overhead.py", "--jobs", "bandit", "--quick", "--json")
+    """The overhead benchmark runs a job cold then warm in fresh processes and reads their compiling;
+    beside it MABWiser does the same bandit work (on half the runs, scaled), or is skipped in one line."""
+    done = run_benchmark("overhead.py", "--jobs", "bandit", "--quick", "--json", "--peers", "mabwiser",
+                         "--mabwiser-fraction", "0.5")
     assert done.returncode == 0, done.stderr[-3000:]
     r = json.loads(done.stdout)
     assert r["quick"] is True and r["repeats"] == 1 and "help" not in r
+    assert len(r["load_average_start"]) == len(r["load_average_end"]) == 3
     cold, warm = r["jobs"]["bandit"]["cold"], r["jobs"]["bandit"]["warm"]
     assert cold["cache_hits"] == 0 and cold["cache_misses"] > 0
     assert warm["cache_hits"] == cold["cache_misses"] and warm["cache_misses"] == 0
     assert 0 < warm["compile"] < cold["compile"] and r["jobs"]["bandit"]["warm_over_cold_compile"] < 1
     for run in (cold, warm):
         assert run["wall"] > run["train"] > 0 and 0 < run["overhead_share"] < 1
+        assert run["wall"] > run["wall_seconds"] > run["train"]  # the command's wall leaves out start-up
+    peer = r["peers"]["mabwiser"]
+    if not importable("mabwiser"):
+        assert peer == {"skipped": "mabwiser is not installed"}
+        assert "mabwiser is not installed: skipping the mabwiser comparison" in done.stderr
+        return
+    # 20 runs x 200 steps: 10 runs timed (fraction 0.5) and 5 (the linearity check), scaled to 20.
+    assert (peer["runs"], peer["horizon"], peer["arms"], peer["batch"]) == (20, 200, 10, 200)
+    assert sorted(peer["measured_seconds"]) == ["10", "5"] and peer["scaled"] is True
+    assert abs(peer["seconds"] - 2 * peer["measured_seconds"]["10"]) < 1e-9
+    assert peer["linearity"] > 0
+    for state, run in (("cold", cold), ("warm", warm)):
+        assert abs(peer["ratios"][state]["ratio"] - peer["seconds"] / run["wall_seconds"]) < 1e-9
+    assert peer["ratios"]["cold"]["target"] == 5 and peer["ratios"]["warm"]["target"] == 8
+
+
+@pytest.mark.slow
+def test_overhead_quick_dqn_against_sb3():
+    """The dqn job cold and warm, and SB3's DQN as its own process beside it, each with its greedy return."""
+    done = run_benchmark("overhead.py", "--jobs", "dqn", "--quick", "--json", "--peers", "sb3")
+    assert done.returncode == 0, done.stderr[-3000:]
+    r = json.loads(done.stdout)
+    cold, warm = r["jobs"]["dqn"]["cold"], r["jobs"]["dqn"]["warm"]
+    for run in (cold, warm):
+        assert 8 <= run["greedy_return"] <= 500 and run["greedy_episodes"] > 0  # CartPole returns: 8..500
+    peer = r["peers"]["sb3"]
+    if not importable("torch", "stable_baselines3"):
+        assert peer == {"skipped": "stable-baselines3 or torch is not installed"}
+        assert "torch is not installed: skipping the sb3 comparison" in done.stderr
+        return
+    assert peer["steps_budget"] == 3000 and 3000 <= peer["env_steps"] < 3000 + 256  # SB3 trains every 256 steps
+    assert 8 <= peer["greedy_return"] <= 500 and peer["greedy_episodes"] == 10 and peer["torch_threads"] == 1
+    assert peer["wall"] > peer["eval_seconds"] > 0
+    for state, run in (("cold", cold), ("warm", warm)):
+        assert abs(peer["ratios"][state]["ratio"] - peer["wall"] / run["wall"]) < 1e-9
+    assert peer["ratios"]["cold"]["target"] == 10 and peer["ratios"]["warm"]["target"] == 15
+
+
+def test_overhead_linear_estimate_by_hand():
+    """MABWiser's seconds for all runs come from the most runs timed; linearity compares per-run seconds."""
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        import overhead_peers
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    # 200 runs in 50 s (0.25 s a run), 100 runs in 20 s (0.2 s a run): 1000 runs ~ 250 s, linearity 1.25.
+    estimate = overhead_peers.linear_estimate({100: 20.0, 200: 50.0}, 1000)
+    assert estimate == {"seconds": 250.0, "scaled": True, "linearity": 1.25}
+    assert overhead_peers.linear_estimate({1000: 80.0}, 1000) == {"seconds": 80.0, "scaled": False, "linearity": None}
+    assert overhead_peers.measured_run_counts(1000, 0.2) == [100, 200]
+    assert overhead_peers.measured_run_counts(1000, 1.0) == [1000]
+    assert overhead_peers.measured_run_counts(3, 0.1) == [1]  # never fewer than one run
 
 
 def test_overhead_rejects_unknown_jobs():
     done = run_benchmark("overhead.py", "--jobs", "bandit,nope")
     assert done.returncode == 2 and "unknown jobs ['nope']" in done.stderr
+
+
+def test_overhead_rejects_unknown_peers_and_fractions():
+    done = run_benchmark("overhead.py", "--jobs", "bandit", "--peers", "sb3,nope")
+    assert done.returncode == 2 and "unknown peers ['nope']" in done.stderr
+    done = run_benchmark("overhead.py", "--jobs", "bandit", "--mabwiser-fraction", "0")
+    assert done.returncode == 2 and "--mabwiser-fraction 0.0 outside (0, 1]" in done.stderr
