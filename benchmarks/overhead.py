@@ -41,7 +41,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from overhead_peers import PEER_OF_JOB, mabwiser_peer, missing_peer, peer_ratios, sb3_peer, timed_run
+from overhead_peers import PEER_OF_JOB, mabwiser_peer, missing_peer, peer_ratios, sb3_seeds, timed_run
 
 ROOT = Path(__file__).resolve().parents[1]
 QLEARN = [sys.executable, "-c", "from qlearn.cli import main; main()"]
@@ -173,7 +173,7 @@ def wall_of(command: list[str], env: dict[str, str], repeats: int) -> float:
                              for _ in range(repeats))
 
 
-def measure_peers(peers: list[str], job_results: dict, quick: bool, fraction: float, work: Path) -> dict:
+def measure_peers(peers: list[str], job_results: dict, args, work: Path) -> dict:
     """Each asked peer whose qlearn job ran: its seconds and its ratios to the job's cold and warm runs.
 
     SB3 is compared with the dqn job's whole-process wall, MABWiser with the bandit job's own
@@ -190,11 +190,12 @@ def measure_peers(peers: list[str], job_results: dict, quick: bool, fraction: fl
             continue
         cold, warm = job_results[job]["cold"], job_results[job]["warm"]
         if peer == "sb3":
-            measured = sb3_peer(quick, work)
+            measured = sb3_seeds(args.quick, work, args.sb3_seeds)
             ratios = peer_ratios(peer, measured["wall"], cold["wall"], warm["wall"])
         else:
-            horizon, runs = bandit_sizes(quick)
-            measured = mabwiser_peer([float(r) for r in BANDIT_RATES.split(",")], horizon, runs, fraction)
+            horizon, runs = bandit_sizes(args.quick)
+            measured = mabwiser_peer([float(r) for r in BANDIT_RATES.split(",")], horizon, runs,
+                                     args.mabwiser_fraction)
             ratios = peer_ratios(peer, measured["seconds"], cold["wall_seconds"], warm["wall_seconds"])
             # For reference only (no target): against the bandit job's whole process.
             measured["over_process_wall"] = {state: measured["seconds"] / job_results[job][state]["wall"]
@@ -234,12 +235,15 @@ def report_peers(results: dict) -> None:
             continue
         if peer == "sb3":
             cold, warm = jobs_run["dqn"]["cold"], jobs_run["dqn"]["warm"]
-            print(f"dqn vs {name}: SB3 wall {fmt(p['wall'])} s ({p['env_steps']:,} env steps, solved at step "
-                  f"{p['solve_step']}); qlearn wall cold {fmt(cold['wall'])} s -> {ratio_text(p['ratios'], 'cold')}, "
-                  f"warm {fmt(warm['wall'])} s -> {ratio_text(p['ratios'], 'warm')}")
+            median = "" if p["seeds"] == 1 else f" (median of {p['seeds']} one-seed processes, {p['solved']} solved)"
+            print(f"dqn vs {name}: SB3 wall {fmt(p['wall'])} s{median}; qlearn wall cold {fmt(cold['wall'])} s -> "
+                  f"{ratio_text(p['ratios'], 'cold')}, warm {fmt(warm['wall'])} s -> {ratio_text(p['ratios'], 'warm')}")
             print(f"  greedy return: qlearn cold {fmt(cold['greedy_return'], 1)}, warm {fmt(warm['greedy_return'], 1)}"
-                  f" ({cold['greedy_episodes']} episodes); SB3's best model {fmt(p['greedy_return'], 1)} "
-                  f"({p['greedy_episodes']} fresh episodes; best evaluation {fmt(p['best_return'], 1)})")
+                  f" ({cold['greedy_episodes']} episodes)")
+            for run in p["runs"]:
+                print(f"  SB3 seed {run['seed']}: wall {fmt(run['wall'])} s, {run['env_steps']:,} env steps, solved at "
+                      f"step {run['solve_step']}, greedy return of its best model {fmt(run['greedy_return'], 1)} "
+                      f"({run['greedy_episodes']} fresh episodes; best evaluation {fmt(run['best_return'], 1)})")
         else:
             cold, warm = jobs_run["bandit"]["cold"], jobs_run["bandit"]["warm"]
             measured = ", ".join(f"{runs} runs {fmt(s)} s" for runs, s in p["measured_seconds"].items())
@@ -282,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peers", default="sb3,mabwiser",
                         help="comma-separated peers to time beside their jobs: sb3 (dqn), mabwiser (bandit)")
     parser.add_argument("--skip-peers", action="store_true", help="time no peer")
+    parser.add_argument("--sb3-seeds", type=int, default=1,
+                        help="one-seed SB3 processes (seeds 0, 1, ...) whose median wall is compared")
     parser.add_argument("--mabwiser-fraction", type=float, default=0.2,
                         help="fraction of the bandit runs MABWiser is timed on, then scaled linearly (1: all)")
     args = parser.parse_args(argv)
@@ -293,9 +299,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     peers = [] if args.skip_peers else [p.strip() for p in args.peers.split(",") if p.strip()]
     unknown_peers = sorted(set(peers) - set(PEER_OF_JOB.values()))
-    if unknown_peers or not 0 < args.mabwiser_fraction <= 1:
-        print(f"unknown peers {unknown_peers} or --mabwiser-fraction {args.mabwiser_fraction} outside (0, 1]; "
-              "peers are sb3, mabwiser.", file=sys.stderr)
+    if unknown_peers or not 0 < args.mabwiser_fraction <= 1 or args.sb3_seeds < 1:
+        print(f"unknown peers {unknown_peers}, --mabwiser-fraction {args.mabwiser_fraction} outside (0, 1] or "
+              f"--sb3-seeds {args.sb3_seeds} < 1; peers are sb3, mabwiser.", file=sys.stderr)
         return 2
     results = {"quick": args.quick, "repeats": args.repeats, "cpu_count": os.cpu_count(),
                "load_average_start": list(os.getloadavg())}
@@ -303,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         results["jobs"] = measure_jobs([n for n in names if n != "help"], args.repeats, args.quick, Path(work))
         if "help" in names:
             results["help"] = measure_help(max(args.repeats, 3), Path(work))
-        results["peers"] = measure_peers(peers, results["jobs"], args.quick, args.mabwiser_fraction, Path(work))
+        results["peers"] = measure_peers(peers, results["jobs"], args, Path(work))
     results["load_average_end"] = list(os.getloadavg())
     if args.json:
         print(json.dumps(results, indent=2))

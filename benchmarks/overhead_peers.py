@@ -2,7 +2,8 @@
 
 - `qlearn train CartPole-v1 --algo dqn --seeds 1` against SB3's DQN with rl-baselines3-zoo's
   hyperparameters on one seed (`benchmarks/sb3_cartpole.py`, torch on one thread, training until
-  solved as qlearn does). Both are whole fresh processes timed from outside: Python start-up and
+  solved as qlearn does; with `--sb3-seeds N`, the median of N such processes). Both are whole
+  fresh processes timed from outside: Python start-up and
   imports (torch and SB3 there, JAX and qlearn here) count on both sides. Targets: SB3 wall over
   qlearn wall at least 10x with a cold compilation cache, 15x warm.
 - `qlearn bandit simulate ... --strategies thompson --json`'s `wall_seconds` (compiling and
@@ -21,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -48,20 +50,32 @@ def missing_peer(peer: str) -> str | None:
     return None if importlib.util.find_spec("mabwiser") is not None else "mabwiser is not installed"
 
 
-def sb3_peer(quick: bool, work: Path) -> dict:
-    """SB3's DQN on CartPole-v1, seed 0, as its own process: wall seconds and its greedy returns."""
+def sb3_peer(quick: bool, work: Path, seed: int) -> dict:
+    """SB3's DQN on CartPole-v1, one seed, as its own process: wall seconds and its greedy returns."""
     env = {name: value for name, value in os.environ.items() if name != "XLA_FLAGS"}
-    command = [sys.executable, str(BENCHMARKS / "sb3_cartpole.py"), "--seed", "0", *(["--quick"] if quick else [])]
+    command = [sys.executable, str(BENCHMARKS / "sb3_cartpole.py"), "--seed", str(seed), *(["--quick"] if quick else [])]
     done, wall = timed_run(command, cwd=work, env=env, capture_output=True, text=True, timeout=3600)
     if done.returncode != 0:
         raise SystemExit(f"sb3_cartpole.py failed with status {done.returncode}:\n{done.stderr[-3000:]}")
     run = json.loads(done.stdout.strip().splitlines()[-1])  # the script prints one JSON line last
     size = SB3_SIZES["quick" if quick else "full"]
-    return {"wall": wall, "env_steps": run["env_steps"], "steps_budget": size["sb3_steps"],
+    return {"seed": seed, "wall": wall, "env_steps": run["env_steps"], "steps_budget": size["sb3_steps"],
             "solved": run["solved"], "solve_step": run["solve_step"], "best_return": run["best_return"],
             # The best model on fresh greedy episodes: what qlearn's `eval.mean_return` reports.
             "greedy_return": run["fresh_best_return"], "greedy_episodes": size["eval_episodes"],
             "eval_seconds": run["eval_seconds"], "torch_threads": 1}
+
+
+def sb3_seeds(quick: bool, work: Path, seeds: int) -> dict:
+    """`seeds` one-seed SB3 processes (seeds 0, 1, ...): the median wall, and each run.
+
+    SB3's time to solve moves a lot from seed to seed (one solves at its first evaluation, another
+    never within the budget), so one seed says little; each process still trains one seed, as
+    `qlearn train --seeds 1` does.
+    """
+    runs = [sb3_peer(quick, work, seed) for seed in range(seeds)]
+    return {"wall": statistics.median(run["wall"] for run in runs), "seeds": seeds,
+            "solved": sum(run["solved"] for run in runs), "runs": runs}
 
 
 def linear_estimate(seconds_by_runs: dict[int, float], runs: int) -> dict:

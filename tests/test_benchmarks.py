@@ -113,9 +113,12 @@ def test_overhead_quick_dqn_against_sb3():
         assert peer == {"skipped": "stable-baselines3 or torch is not installed"}
         assert "torch is not installed: skipping the sb3 comparison" in done.stderr
         return
-    assert peer["steps_budget"] == 3000 and 3000 <= peer["env_steps"] < 3000 + 256  # SB3 trains every 256 steps
-    assert 8 <= peer["greedy_return"] <= 500 and peer["greedy_episodes"] == 10 and peer["torch_threads"] == 1
-    assert peer["wall"] > peer["eval_seconds"] > 0
+    assert peer["seeds"] == len(peer["runs"]) == 1
+    run = peer["runs"][0]
+    assert run["seed"] == 0 and run["wall"] == peer["wall"]
+    assert run["steps_budget"] == 3000 and 3000 <= run["env_steps"] < 3000 + 256  # SB3 trains every 256 steps
+    assert 8 <= run["greedy_return"] <= 500 and run["greedy_episodes"] == 10 and run["torch_threads"] == 1
+    assert run["wall"] > run["eval_seconds"] > 0
     for state, run in (("cold", cold), ("warm", warm)):
         assert abs(peer["ratios"][state]["ratio"] - peer["wall"] / run["wall"]) < 1e-9
     assert peer["ratios"]["cold"]["target"] == 10 and peer["ratios"]["warm"]["target"] == 15
@@ -147,3 +150,5 @@ def test_overhead_rejects_unknown_peers_and_fractions():
     assert done.returncode == 2 and "unknown peers ['nope']" in done.stderr
     done = run_benchmark("overhead.py", "--jobs", "bandit", "--mabwiser-fraction", "0")
     assert done.returncode == 2 and "--mabwiser-fraction 0.0 outside (0, 1]" in done.stderr
+    done = run_benchmark("overhead.py", "--jobs", "dqn", "--sb3-seeds", "0")
+    assert done.returncode == 2 and "--sb3-seeds 0 < 1" in done.stderr
