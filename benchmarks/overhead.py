@@ -28,7 +28,7 @@ where present; commands that predate it give `compile_seconds` / `train_seconds`
 `wall_seconds`, which are used instead.
 
     python benchmarks/overhead.py [--jobs quickstart,dqn,bandit,tune] [--repeats 3] [--quick] [--json]
-                                  [--peers sb3,mabwiser | --skip-peers] [--mabwiser-fraction 0.2]
+                                  [--peers sb3,mabwiser | --skip-peers] [--sb3-seeds 1] [--mabwiser-fraction 0.2]
 """
 
 from __future__ import annotations

@@ -3,16 +3,17 @@
 - `qlearn train CartPole-v1 --algo dqn --seeds 1` against SB3's DQN with rl-baselines3-zoo's
   hyperparameters on one seed (`benchmarks/sb3_cartpole.py`, torch on one thread, training until
   solved as qlearn does; with `--sb3-seeds N`, the median of N such processes). Both are whole
-  fresh processes timed from outside: Python start-up and
-  imports (torch and SB3 there, JAX and qlearn here) count on both sides. Targets: SB3 wall over
-  qlearn wall at least 10x with a cold compilation cache, 15x warm.
+  fresh processes timed from outside: Python start-up and imports (torch and SB3 there, JAX and
+  qlearn here) count on both sides. Targets: SB3 wall over qlearn wall at least 10x with a cold
+  compilation cache, 15x warm.
 - `qlearn bandit simulate ... --strategies thompson --json`'s `wall_seconds` (compiling and
   simulating, after the imports) against MABWiser's batched Thompson sampling
   (`bandit_speed.mabwiser_batched_rate`) on the same work: the same arms, `runs` independent runs of
   `horizon` decisions, each run a fresh bandit that predicts batches of 1,000 decisions and learns
   from each batch at once. Timed in this process around each run (the bandit's construction
-  included, MABWiser's import not, as `wall_seconds` leaves out qlearn's). The full work is long, so a stated fraction of the runs is timed and scaled linearly,
-  with a check of the linearity on half that fraction. Targets: at least 5x cold, 8x warm.
+  included, MABWiser's import not, as `wall_seconds` leaves out qlearn's). The full work is long,
+  so a stated fraction of the runs is timed and scaled linearly, with a check of the linearity on
+  half that fraction. Targets: at least 5x cold, 8x warm.
 
 Each peer is optional: one missing from this interpreter is skipped with one line on stderr.
 """
@@ -53,7 +54,8 @@ def missing_peer(peer: str) -> str | None:
 def sb3_peer(quick: bool, work: Path, seed: int) -> dict:
     """SB3's DQN on CartPole-v1, one seed, as its own process: wall seconds and its greedy returns."""
     env = {name: value for name, value in os.environ.items() if name != "XLA_FLAGS"}
-    command = [sys.executable, str(BENCHMARKS / "sb3_cartpole.py"), "--seed", str(seed), *(["--quick"] if quick else [])]
+    command = [sys.executable, str(BENCHMARKS / "sb3_cartpole.py"), "--seed", str(seed),
+               *(["--quick"] if quick else [])]
     done, wall = timed_run(command, cwd=work, env=env, capture_output=True, text=True, timeout=3600)
     if done.returncode != 0:
         raise SystemExit(f"sb3_cartpole.py failed with status {done.returncode}:\n{done.stderr[-3000:]}")
