@@ -21,18 +21,21 @@ import numpy as np
 from qlearn.errors import QlearnError, TrainingDiverged
 
 
-def non_finite_lanes(tree: Any) -> jax.Array | None:
+def non_finite_lanes(tree: Any, xp=jnp) -> jax.Array | np.ndarray | None:
     """[L] bool: True for each lane holding a NaN or an infinity anywhere in `tree`.
 
     `tree` is any pytree whose array leaves have a leading lane axis [L, ...]; integer and
     boolean leaves are always finite and are skipped. A tree without float leaves gives None.
+    `xp` is the array module: `jax.numpy` (traceable, for use inside a compiled program) or
+    `numpy` (on the host: no XLA program at all, where `jnp` would compile an `isfinite` and an
+    `all` for every leaf shape, about a second of a short run's start-up).
     """
-    leaves = [jnp.asarray(leaf) for leaf in jax.tree.leaves(tree)]
-    flags = [~jnp.isfinite(leaf).reshape(leaf.shape[0], -1).all(axis=1)
-             for leaf in leaves if jnp.issubdtype(leaf.dtype, jnp.inexact)]
+    leaves = [xp.asarray(leaf) for leaf in jax.tree.leaves(tree)]
+    flags = [~xp.isfinite(leaf).reshape(leaf.shape[0], -1).all(axis=1)
+             for leaf in leaves if jnp.issubdtype(leaf.dtype, jnp.inexact)]  # jnp knows bfloat16
     if not flags:
         return None
-    return jnp.stack(flags).any(axis=0)
+    return xp.stack(flags).any(axis=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +65,8 @@ def find_diverged_lanes(parts: Mapping[str, Any], steps: Any, seeds: int) -> lis
         seeds: seeds per grid point (lane = point * seeds + seed, as in TrainResult).
     """
     steps = np.asarray(steps).reshape(-1)
-    flagged = {name: np.asarray(lanes) for name, tree in parts.items() if tree is not None
-               for lanes in [non_finite_lanes(tree)] if lanes is not None}
+    flagged = {name: lanes for name, tree in parts.items() if tree is not None
+               for lanes in [non_finite_lanes(tree, xp=np)] if lanes is not None}
     found = []
     for lane in range(steps.shape[0]):
         names = tuple(name for name, lanes in flagged.items() if lanes[lane])

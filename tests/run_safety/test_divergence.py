@@ -28,6 +28,8 @@ def test_non_finite_lanes_flags_exactly_the_lanes_with_a_nan_or_an_inf_in_any_fl
              "step": jnp.array([5, 5, 5, 5], jnp.int32), "done": jnp.zeros(4, bool)}
     assert non_finite_lanes(state).tolist() == [False, True, True, False]
     assert jax.jit(non_finite_lanes)(state).tolist() == [False, True, True, False]  # usable inside the program
+    on_host = non_finite_lanes(jax.tree.map(np.asarray, state), xp=np)  # numpy: no XLA program
+    assert isinstance(on_host, np.ndarray) and on_host.tolist() == [False, True, True, False]
     assert non_finite_lanes({"step": state["step"]}) is None  # nothing that can be non-finite
 
 

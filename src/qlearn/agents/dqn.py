@@ -32,6 +32,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -71,7 +72,10 @@ class DQNNumbers:
 def stack_numbers(agents, repeats: int) -> DQNNumbers:
     """[len(agents) * repeats] the agents' numbers, each repeated `repeats` times in a row (the
     lanes of a grid: point major, seed minor). Raises ValueError for schedules of unequal kinds."""
-    return jax.tree.map(lambda *xs: jnp.repeat(jnp.stack(xs), repeats, axis=0), *[a.numbers() for a in agents])
+    # numpy: these are the compiled programs' inputs, and jnp would compile a stack and a repeat
+    # for every leaf (nine small programs) before the first real one.
+    return jax.tree.map(lambda *xs: np.repeat(np.stack([np.asarray(x) for x in xs]), repeats, axis=0),
+                        *[a.numbers() for a in agents])
 
 
 @struct.dataclass

@@ -88,8 +88,9 @@ class GreedyEvaluations:
             result.best_params = states.params
         better = mean > result.best_return
         result.best_return = np.where(better, mean, result.best_return)
+        # On the host (numpy): a jnp.where per parameter array would compile one small program each.
         result.best_params = jax.tree.map(
-            lambda new, old: jnp.where(better.reshape(-1, *[1] * (new.ndim - 1)), new, old),
+            lambda new, old: np.where(better.reshape(-1, *[1] * (new.ndim - 1)), new, old),
             states.params, result.best_params)
         if self.threshold is None:
             return False
