@@ -107,6 +107,41 @@ def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_e
     return jax.jit(program)
 
 
+def native_evaluation_program(env, agent, n_lanes: int, episodes: int):
+    """`evaluation_program` for a native env, with the parts `evaluate_states` asks of it: the
+    exact policies where the env's table is exact, else the random policy's rollouts (at least
+    1,000 episodes, so the baseline is not noisier than the greedy numbers it stands beside)."""
+    exact_table = has_exact_table(env)
+    return evaluation_program(env, agent, env.default_params, n_lanes, episodes,
+                              0 if exact_table else max(episodes, 1000), exact_table)
+
+
+class EvaluationInBackground:
+    """The evaluation program of a native run, compiling in a background thread from the start.
+
+    A run knows from its first moment what it will evaluate (its lanes' shapes, the episodes), so
+    `qlearn.run` starts compiling the evaluation beside the training program's compile and the
+    training, on a core the training leaves free, instead of after it (seconds of a small run's
+    wall clock). XLA compiles without holding Python's lock. `(agent_states, seed)` calls it; the
+    states are placed where the compiled program expects them (best parameters arrive on the host).
+    """
+
+    def __init__(self, env, agent, agent_states, episodes: int):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.episodes = episodes
+        n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
+        program = native_evaluation_program(env, agent, n_lanes, episodes)
+        pool = ThreadPoolExecutor(max_workers=1)
+        self._compiled = pool.submit(lambda: program.lower(agent_states, np.int32(0)).compile())
+        pool.shutdown(wait=False)  # the thread ends with the compile; the interpreter waits for it at exit
+
+    def __call__(self, agent_states, seed):
+        compiled = self._compiled.result()
+        agent_states = jax.device_put(agent_states, compiled.input_shardings[0][0])
+        return compiled(agent_states, np.int32(seed))
+
+
 def exact_returns(env, agent, agent_states, probs: np.ndarray | None = None) -> np.ndarray | None:
     """[L] the exact expected return of each lane's greedy policy, or None without an exact table
     (`probs`: the lanes' [L, S, A] policies, when computed already)."""
@@ -177,17 +212,18 @@ def summarize(runs: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int = 0,
-                    max_abs_dq: list[float] | None = None, gamma: float = 0.99) -> "EvaluationReport":
+                    max_abs_dq: list[float] | None = None, gamma: float = 0.99,
+                    program: EvaluationInBackground | None = None) -> "EvaluationReport":
     """The evaluation report of batched agent states [L] (see `evaluate`).
 
     On a native env everything simulated (the greedy episodes, the random policy's where it is
     not exact) and the lanes' policies for the exact returns come from one compiled program
-    (`evaluation_program`); the optimum and the random policy's exact value from the value cache.
+    (`evaluation_program`; `program`, when given for these episodes, is that program compiled
+    already); the optimum and the random policy's exact value from the value cache.
     """
     host = getattr(env, "is_host", False)
     report: dict[str, Any] = {"episodes": episodes}
     exact_table = has_exact_table(env)
-    random_episodes = episodes if host else max(episodes, 1000)
     if host:
         key = jax.random.key(seed)
         random_key = jax.random.split(key)[1]
@@ -197,11 +233,10 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
             report.update(summarize(host_rollouts(env, agent, agent_states, episodes, seed,
                                                   max_steps=UNLIMITED_EVAL_STEPS)))
         exact = exact_returns(env, agent, agent_states)
-        report["random"] = random_baseline(env, None, random_key, random_episodes)
+        report["random"] = random_baseline(env, None, random_key, episodes)
     else:
-        n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
-        program = evaluation_program(env, agent, env.default_params, n_lanes, episodes,
-                                     0 if exact_table else random_episodes, exact_table)
+        if program is None or program.episodes != episodes:
+            program = native_evaluation_program(env, agent, int(jax.tree.leaves(agent_states)[0].shape[0]), episodes)
         greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, np.int32(seed)))
         if greedy is not None:
             report.update(summarize(greedy))
@@ -244,7 +279,8 @@ def evaluate(result, episodes: int = 1000, seed: int = 0) -> "EvaluationReport":
     """
     last = result.chunk_log[-1] if result.chunk_log else {}
     return evaluate_states(result.env, result.agent, result.evaluation_states, episodes=episodes, seed=seed,
-                           max_abs_dq=last.get("max_abs_dq_per_lane"))
+                           max_abs_dq=last.get("max_abs_dq_per_lane"),
+                           program=getattr(result, "evaluation_in_background", None))
 
 
 # Keys of the report, in the order summary.json has always listed them.

@@ -11,6 +11,7 @@ import numpy as np
 import qlearn.timings as timings
 from qlearn.divergence import check_finite_options
 from qlearn.errors import QlearnError
+from qlearn.evaluation import EvaluationInBackground
 from qlearn.training.build import prepare, resolve_config
 from qlearn.training.checkpoints import Progress, carry_on
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
@@ -23,7 +24,8 @@ from qlearn.training.result import TrainResult
 
 def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lane | None = None,
           chunk_log: list | None = None, on_chunk: Callable | None = None,
-          points: list[dict[str, Any]] | None = None, network=None, **overrides) -> TrainResult | list[TrainResult]:
+          points: list[dict[str, Any]] | None = None, network=None, evaluate_episodes: int | None = None,
+          **overrides) -> TrainResult | list[TrainResult]:
     """Train every grid point on every seed in one compiled program.
 
     Args:
@@ -39,6 +41,9 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
             e.g. random-search samples, which are not a product of lists.
         network: a deep agent's network instead of the built-in MLP: any Flax module mapping
             [B, *obs_shape] observations to [B, n_actions] values, or a `KerasQNetwork`.
+        evaluate_episodes: the greedy episodes per lane the caller will evaluate the result with
+            (`qlearn.evaluation.evaluate`): on a native env that evaluation's program then
+            compiles in the background while the training compiles and runs.
 
     Returns:
         a `TrainResult`; a list of them, one per combination, when structural `dqn` fields are
@@ -67,11 +72,14 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
     # in the background here, alongside (see `native_returns`).
     summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
         config, env, agents[0], params, states), began)
+    evaluation = None if evaluate_episodes is None else EvaluationInBackground(env, agents[0], lanes.agent,
+                                                                                 evaluate_episodes)
     started = time.perf_counter()
     chunk_steps = kind.chunk_length(config)
     compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes, chunk_log=[],
-                         compile_seconds=time.perf_counter() - started, train_seconds=0.0)
+                         compile_seconds=time.perf_counter() - started, train_seconds=0.0,
+                         evaluation_in_background=evaluation)
     if resume is not None:
         carry_on(result, resume)
     block = kind.block_steps(agents[0])

@@ -35,6 +35,8 @@ class TrainResult:
             agents on native envs; None before the first evaluation).
         plan_before: [L] episodes done before the last chunk; plan_blocks: the blocks it ran
             (what the next chunk's length is chosen from, `chunks.blocks_for_next_chunk`).
+        evaluation_in_background: the final evaluation's program compiling since training began
+            (`qlearn.evaluation.EvaluationInBackground`; `train(evaluate_episodes=...)`), or None.
     """
 
     config: TrainConfig
@@ -54,6 +56,7 @@ class TrainResult:
     eval_key: np.ndarray | None = None
     plan_before: np.ndarray | None = None
     plan_blocks: int = 0
+    evaluation_in_background: Any = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def n_lanes(self) -> int:

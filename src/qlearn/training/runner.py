@@ -273,7 +273,8 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
             if bar:
                 bar.start()
             try:
-                result = train(config, env=env, resume=carried, on_chunk=after_chunk)
+                result = train(config, env=env, resume=carried, on_chunk=after_chunk,
+                               evaluate_episodes=config.eval_episodes)
             finally:
                 if bar:
                     bar.stop()
