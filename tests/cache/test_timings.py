@@ -84,6 +84,8 @@ def test_a_second_train_in_a_fresh_process_is_warm_and_compiles_less(tmp_path):
     assert warm["compile"] < 0.5 * cold["compile"]
     assert cold["total"] >= cold["train"] > 0 and cold["import"] > 0
     assert "phase" in runs[0].stderr and "compile" in runs[0].stderr and "cache cold" in runs[0].stderr
+    for name in ("qtable.npy", "metrics.csv"):  # a program from the cache computes what a fresh compile does
+        assert (tmp_path / "run0" / name).read_bytes() == (tmp_path / "run1" / name).read_bytes(), name
 
 
 @pytest.mark.slow
