@@ -6,6 +6,13 @@ may not survive it); the second stops at once; further presses, and any press wh
 saves, are ignored with a note, so the saving code cannot be cut short. What is printed at the
 end is read from the run folder, not assumed: a checkpoint there means "every finished chunk is
 saved, --resume"; none means nothing was saved yet (a folder this run created is then removed).
+
+Before a run takes Ctrl-C over, the `qlearn` command is importing, parsing and building its
+config, and has written nothing: `exit_quietly_until_writing` (the command's first act) makes a
+press then end the process at once with the sentence `NOTHING_WRITTEN` and status 130, instead of
+a KeyboardInterrupt that Python prints as a traceback, Typer turns into a silent exit, or JAX's
+callbacks swallow (the run then went on as if nothing was pressed). Whatever may write files
+first calls `files_may_be_written`, which hands presses back to Python's own handling.
 """
 
 from __future__ import annotations
@@ -21,12 +28,39 @@ from qlearn.run_folder import WriteFolder, record_or_none, remove_if_empty
 
 FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
 IGNORED_PRESS = "Saving what is done; please wait.\n"
+NOTHING_WRITTEN = "Interrupted before qlearn had written anything; nothing was saved.\n"
+INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for a process Ctrl-C ended
 
 
 def _to_stderr(text: str) -> None:
     # os.write, not print: a signal handler may run in the middle of another print.
     with contextlib.suppress(OSError):
         os.write(2, text.encode())
+
+
+def _exit_nothing_written(signum, frame) -> None:
+    # os._exit: nothing is on disk to clean up or flush, and no exception can be swallowed or printed.
+    _to_stderr(NOTHING_WRITTEN)
+    os._exit(INTERRUPTED_STATUS)
+
+
+def exit_quietly_until_writing() -> None:
+    """Make Ctrl-C end the process with `NOTHING_WRITTEN` until something may write (the
+    `qlearn` command's first act; main thread only). Not for library use: it ends the process."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _exit_nothing_written)
+
+
+def quiet_until_writing() -> bool:
+    """Whether Ctrl-C still ends the process saying nothing was written."""
+    return signal.getsignal(signal.SIGINT) is _exit_nothing_written
+
+
+def files_may_be_written() -> None:
+    """From here on files may be written: give Ctrl-C back to Python (KeyboardInterrupt) if
+    `exit_quietly_until_writing` had it (a no-op otherwise, so library code may call it)."""
+    if quiet_until_writing() and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 class CtrlC:
@@ -41,8 +75,10 @@ class CtrlC:
     Args:
         exiting: the process ends soon after the run (the `qlearn` command): once a stop has
             begun, presses stay ignored after the block too, so the message and the exit that
-            follow cannot be cut short (a restored default handler would die with a traceback).
-            False (for library calls) puts the previous handler back in any case.
+            follow cannot be cut short (a restored default handler would die with a traceback);
+            so they do when the previous handler said nothing was written (the run may have
+            written since, and the command only reports and exits). False (for library calls)
+            puts the previous handler back in any case.
     """
 
     def __init__(self, write: Callable[[str], None] = _to_stderr, exiting: bool = False):
@@ -60,8 +96,10 @@ class CtrlC:
 
     def __exit__(self, *exc) -> None:
         if self._previous is not None:
-            stopping = self.exiting and self.stop_requested
-            signal.signal(signal.SIGINT, signal.SIG_IGN if stopping else self._previous)
+            stale = self._previous is _exit_nothing_written  # files may have been written since
+            ignoring = self.exiting and (self.stop_requested or stale)
+            previous = signal.default_int_handler if stale else self._previous
+            signal.signal(signal.SIGINT, signal.SIG_IGN if ignoring else previous)
             self._previous = None
 
     def _on_press(self, signum, frame) -> None:

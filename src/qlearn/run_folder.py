@@ -36,7 +36,12 @@ from qlearn.errors import QlearnError, RunFolderBusy
 from qlearn.storage import CHECKPOINT, storage_errors
 
 RUN_RECORD = "run.json"
+TUNE_RECORD = "tune.json"
 PARTIAL, OLD = "partial", "old"
+# When a folder is finished, by its record: a run's run.json says so, and a tuning writes its
+# tune.json only once every trial is saved and ranked (so a readable one means done).
+FINISHED = {RUN_RECORD: lambda record: record.get("status") == "finished",
+            TUNE_RECORD: lambda record: record.get("kind") == "qlearn-tune"}
 
 
 # -- the lock --------------------------------------------------------------------------------------
@@ -212,12 +217,15 @@ class WriteFolder:
 
 @contextlib.contextmanager
 def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
-                     resume: bool = False) -> Iterator[WriteFolder]:
+                     resume: bool = False, record: str = RUN_RECORD) -> Iterator[WriteFolder]:
     """Lock the run folder `folder` and give the folder to write the run into.
 
     A new run writes `folder` itself (created here; an existing one must be empty). With
     `overwrite` and an existing run there, the new run writes `folder.partial-<pid>`, swapped in
-    when the block ends without an exception, removed when it raises (the old run untouched).
+    when the block ends with the new run finished (`is_finished_run`), removed when it raises or
+    returns unfinished (the old run untouched). `record` is the file that makes the folder what
+    it is, run.json for a training, tune.json for a tuning (`qlearn.tune`): --overwrite replaces
+    only a folder that holds it.
     With `resume` the existing run folder is written in place. A full disk or an unwritable path,
     while taking the lock, making the folder or writing inside the block, is a `StorageError`
     sentence naming the path and saying what is kept and how to go on. A new run folder made
@@ -237,9 +245,10 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
             if not overwrite:
                 raise QlearnError(f"{folder} already exists and is not empty; choose another --out, pass "
                                   "--overwrite, or --resume it.")
-            if not (folder / RUN_RECORD).is_file():
-                raise QlearnError(f"{folder} holds files but no {RUN_RECORD}, so it is not a qlearn run; "
-                                  "--overwrite replaces only runs, so choose another --out.")
+            if not (folder / record).is_file():
+                raise QlearnError(f"{folder} holds files but no {record}, so it is not a qlearn {_NOUNS[record]}; "
+                                  f"--overwrite replaces only {_NOUNS[record]}s, so choose another --out "
+                                  "(or remove that folder yourself).")
             # Translated outside `replacing`, so that the swap's own errors are sentences too.
             with storage_errors(folder, env_id, replacing=True), replacing(folder) as staging:
                 yield WriteFolder(staging, folder, replacing=True, created=True, env_id=env_id)
@@ -277,16 +286,19 @@ def replacing(folder: Path) -> Iterator[Path]:
 
 
 def is_finished_run(folder: Path) -> bool:
-    """Whether `folder`'s run.json is readable and says "status": "finished"."""
-    record = record_or_none(folder)
-    return record is not None and record.get("status") == "finished"
+    """Whether `folder` holds a finished run or tuning: a readable record that says so (`FINISHED`)."""
+    for name, finished in FINISHED.items():
+        record = record_or_none(folder, name)
+        if record is not None and finished(record):
+            return True
+    return False
 
 
-def record_or_none(folder: Path) -> dict | None:
-    """`folder`'s run.json as a dict, or None when it is missing or damaged in any way (for
-    decisions that must not fail; `qlearn.run_listing` says what is wrong)."""
+def record_or_none(folder: Path, name: str = RUN_RECORD) -> dict | None:
+    """`folder`'s run.json (or record `name`) as a dict, or None when it is missing or damaged in
+    any way (for decisions that must not fail; `qlearn.run_listing` says what is wrong)."""
     try:
-        record = json.loads((Path(folder) / RUN_RECORD).read_text())
+        record = json.loads((Path(folder) / name).read_text())
     except (OSError, ValueError, RecursionError):
         return None
     return record if isinstance(record, dict) else None
@@ -299,6 +311,9 @@ def swap_in(staging: Path, folder: Path) -> None:
     os.replace(staging, folder)
     _sync_folder(folder.parent)
     shutil.rmtree(old, ignore_errors=True)
+
+
+_NOUNS = {RUN_RECORD: "run", TUNE_RECORD: "tuning"}
 
 
 def _has_content(folder: Path) -> bool:

@@ -57,26 +57,6 @@ def default_run_dir(config: TrainConfig, root: Path = DEFAULT_ROOT, prefix: str 
     return path
 
 
-def prepare_run_dir(path: Path, overwrite: bool = False) -> Path:
-    """Create a tuning job's folder; refuse a non-empty existing one unless `overwrite`.
-
-    Training runs open their folder with `qlearn.run_folder.open_for_writing` (a lock, and an
-    overwrite that keeps the old run until the new one has finished); the tune package still
-    calls this (MERGE: move it to open_for_writing too)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise QlearnError(f"{path} is a file, not a folder; give --out a folder path.")
-    if path.exists() and any(path.iterdir()):
-        if not overwrite:
-            raise QlearnError(f"{path} already exists and is not empty; choose another --out, pass --overwrite, "
-                              "or --resume it.")
-        for name in ("run.json", "metrics.csv", "summary.json", "checkpoint.npz", "qtable.npy",
-                     "qtable_a.npy", "qtable_b.npy", *DEEP_FILES):
-            (path / name).unlink(missing_ok=True)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def versions() -> dict[str, str]:
     """Versions of the libraries that decide a run's numbers."""
     import flax

@@ -1,5 +1,5 @@
 """`python -m qlearn.cli ...` runs the `qlearn` command."""
 
-from qlearn.cli.app import main
+from qlearn.cli import main
 
 main()

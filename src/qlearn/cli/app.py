@@ -21,6 +21,12 @@ import qlearn.cli.serve as serve
 import qlearn.cli.tune as tune
 from qlearn.cli.common import APP_SETTINGS, console
 from qlearn.cli.lazy import LazyCommand
+from qlearn.interrupts import files_may_be_written
+
+# Commands that write nothing before their run takes Ctrl-C over (`qlearn.run`'s CtrlC, `tune`'s
+# folder), so a press until then may end them saying nothing was written; every other command
+# may write as soon as it starts, so Ctrl-C is Python's own there.
+QUIET_UNTIL_THEIR_RUN = ("train", "quickstart", "tune")
 
 
 class QlearnGroup(TyperGroup):
@@ -51,10 +57,13 @@ def _print_version(asked: bool) -> None:
 
 
 @app.callback()
-def root(version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
-                                                help="Print qlearn's version and exit.")):
+def root(ctx: typer.Context,
+         version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                      help="Print qlearn's version and exit.")):
     """Q-learning that is fast and honest: compiled multi-seed training, Gymnasium-exact environments,
     the random baseline and the true optimum beside every result."""
+    if ctx.invoked_subcommand not in QUIET_UNTIL_THEIR_RUN:
+        files_may_be_written()
 
 
 app.command("quickstart")(train.quickstart_command)

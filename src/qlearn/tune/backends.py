@@ -19,12 +19,12 @@ import dataclasses
 import importlib
 import math
 import socket
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from qlearn.errors import QlearnError
+from qlearn.run_folder import WriteFolder
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
 from qlearn.tune.space import WHOLE_NUMBERS, Range
 from qlearn.tune.trials import METRICS, Trial, score_trial
@@ -71,7 +71,7 @@ def _suggest(trial, name: str, value):
 
 
 def run_optuna(config: TrainConfig, space: dict, metric: str, n_trials: int, eval_episodes: int,
-               root: Path | None, on_chunk: Callable | None = None) -> tuple[list[Trial], dict[str, Any]]:
+               root: WriteFolder | None, on_chunk: Callable | None = None) -> tuple[list[Trial], dict[str, Any]]:
     """TPE search with median pruning, `n_trials` trials of `config.seeds` seeds each."""
     optuna = require("optuna", "Optuna", "tune")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -114,20 +114,19 @@ def run_optuna(config: TrainConfig, space: dict, metric: str, n_trials: int, eva
 
 
 # -- Ray -------------------------------------------------------------------------------------------
-def _ray_batch(config_dict: dict, points: list[dict], metric: str, eval_episodes: int, root: str | None,
+def _ray_batch(config_dict: dict, points: list[dict], metric: str, eval_episodes: int, root: WriteFolder | None,
                first_number: int) -> tuple[list[Trial], str]:
     """One Ray task: train `points` x seeds as one program, score and save them."""
     # No `import qlearn` needed for XLA_FLAGS: unpickling this function imported its module, so
     # qlearn/__init__.py ran before jax started in this worker.
     config = TrainConfig.from_dict(config_dict)
-    path = None if root is None else Path(root)
-    if path is not None:
-        path.mkdir(parents=True, exist_ok=True)
-    trials = run_points(config, points, metric, eval_episodes, path, first_number=first_number)
+    if root is not None:
+        root.path.mkdir(parents=True, exist_ok=True)
+    trials = run_points(config, points, metric, eval_episodes, root, first_number=first_number)
     return trials, socket.gethostname()
 
 
-def run_ray(config: TrainConfig, points: list[dict], metric: str, eval_episodes: int, root: Path | None,
+def run_ray(config: TrainConfig, points: list[dict], metric: str, eval_episodes: int, root: WriteFolder | None,
             address: str | None = None, trials_per_task: int | None = None,
             cpus_per_task: int = 1, first_number: int = 0) -> tuple[list[Trial], dict[str, Any]]:
     """Spread `points` (of one structure) over Ray tasks, each a vmapped batch of configs; a local
@@ -145,8 +144,10 @@ def run_ray(config: TrainConfig, points: list[dict], metric: str, eval_episodes:
         # Each worker splits its lanes over as many XLA CPU devices as it has CPUs (qlearn/__init__.py).
         task = ray.remote(num_cpus=cpus_per_task,
                           runtime_env={"env_vars": {"QLEARN_CPU_DEVICES": str(cpus_per_task)}})(_ray_batch)
-        root_text = None if root is None else str(Path(root).resolve())
-        refs = [task.remote(config.to_dict(), points[i:i + per_task], metric, eval_episodes, root_text,
+        # Absolute paths: a worker may start in another folder (or on another node).
+        absolute = None if root is None else dataclasses.replace(root, path=root.path.resolve(),
+                                                                 target=root.target.resolve())
+        refs = [task.remote(config.to_dict(), points[i:i + per_task], metric, eval_episodes, absolute,
                             first_number + i)
                 for i in range(0, len(points), per_task)]
         trials, nodes = [], {}

@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from qlearn.errors import QlearnError
-from qlearn.run_folder import RunFolderLock
+from qlearn.interrupts import files_may_be_written
+from qlearn.run_folder import TUNE_RECORD, WriteFolder, open_for_writing
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.training.build import resolve_config
 from qlearn.training.config import TrainConfig, validate
@@ -45,6 +46,9 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
             them all as one program, "optuna" runs TPE with median pruning (one program per
             trial over its seeds), "ray" spreads batches of vmapped trials over a Ray cluster.
         out: the tuning folder (tune.json and a run folder per trial); None: a new one under runs/.
+        overwrite: replace an existing tuning in `out`: the new one is made beside it and swapped
+            in only once tune.json is written, so the old one survives any failure
+            (`qlearn.run_folder.open_for_writing`).
         eval_episodes: greedy evaluation episodes per seed (success and length; the return is
             exact on tabular envs).
         address: the Ray cluster to join ("auto", "ray://host:10001"); None starts a local Ray.
@@ -94,20 +98,21 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         for group in by_structure(points):  # an impossible layout is refused before anything is written
             with_structure(config, split_point(group[0])[0])
     with contextlib.ExitStack() as holding:  # the tuning folder's lock, held until tune.json is written
-        root = None
+        root: WriteFolder | None = None
         if save:
             import qlearn.runs as runs
 
             target = Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}")
-            holding.enter_context(RunFolderLock(target))  # one writer: a second tune here is refused, naming this pid
-            root = runs.prepare_run_dir(target, overwrite)
+            files_may_be_written()  # under `qlearn tune`, a Ctrl-C from here is a KeyboardInterrupt
+            # One writer (a second tune here is refused, naming this pid); an overwrite tunes beside the old one.
+            root = holding.enter_context(open_for_writing(target, config.env, overwrite=overwrite, record=TUNE_RECORD))
         tracker = None
         if track is not None:
             from qlearn.trackers import compose, make_tracker
 
             if root is None:
                 raise QlearnError("Tracking needs a tuning folder; leave save=True.")
-            tracker = make_tracker(track, root, {**config.to_dict(), "backend": backend, "metric": metric,
+            tracker = make_tracker(track, root.path, {**config.to_dict(), "backend": backend, "metric": metric,
                                                  "space": str(space)}, experiment=f"tune-{env}")
             on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
 
@@ -122,7 +127,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         if not ranked or ranked[0].state != "complete":
             raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
         result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
-                            out=None if root is None else str(root), wall_seconds=time.perf_counter() - started,
+                            out=None if root is None else str(root.target), wall_seconds=time.perf_counter() - started,
                             info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
                                   "search": "tpe" if backend == "optuna" else search,
                                   "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
@@ -131,7 +136,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         if root is not None:
             from qlearn.runs import write_json
 
-            write_json(root / "tune.json", {"kind": "qlearn-tune", **result.to_dict()})
+            write_json(root.path / TUNE_RECORD, {"kind": "qlearn-tune", **result.to_dict()})  # last: it marks the tuning finished
         if tracker is not None:
             for trial in ranked:
                 if trial.state == "complete":
@@ -159,7 +164,7 @@ def tune_config(base: TrainConfig, fixed: dict[str, Any]) -> TrainConfig:
 
 
 def run_programs(config: TrainConfig, points: list[dict[str, Any]], metric: str, eval_episodes: int,
-                 root: Path | None, backend: str, on_chunk: Callable | None = None,
+                 root: WriteFolder | None, backend: str, on_chunk: Callable | None = None,
                  **ray_options) -> tuple[list[Trial], dict[str, Any]]:
     """Train the points as one program per structure (`by_structure`), on the vmap or Ray backend;
     trials are numbered program by program."""

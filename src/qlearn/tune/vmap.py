@@ -9,6 +9,7 @@ from typing import Any, Callable
 import jax
 import numpy as np
 
+from qlearn.run_folder import WriteFolder
 from qlearn.timings import phase
 from qlearn.training.config import TrainConfig
 from qlearn.training.driver import train
@@ -94,18 +95,22 @@ def trial_summary(result: TrainResult, evaluation, run_dir: Path, trial: Trial, 
                        extras={"tune": tuned}).to_dict()
 
 
-def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: Path, shared_by: int, metric: str) -> None:
-    """Write the trial's run folder `root/trial-NNN` and set `trial.run_dir`."""
+def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: WriteFolder, shared_by: int,
+               metric: str) -> None:
+    """Write the trial's run folder `trial-NNN` in `root.path` and set `trial.run_dir` to where it
+    ends up, in `root.target` (they differ while an overwrite tunes beside the old tuning)."""
     import qlearn.runs as runs
 
-    run_dir = runs.prepare_run_dir(root / f"trial-{trial.number:03d}", overwrite=True)
-    trial.run_dir = str(run_dir)
-    runs.save_result(result, run_dir, trial_summary(result, evaluation, run_dir, trial, shared_by, metric))
+    name = f"trial-{trial.number:03d}"
+    (root.path / name).mkdir(parents=True, exist_ok=True)  # exist_ok: a Ray task may run twice
+    trial.run_dir = str(root.target / name)
+    runs.save_result(result, root.path / name, trial_summary(result, evaluation, root.target / name, trial,
+                                                             shared_by, metric))
 
 
 # -- the vmap backend ------------------------------------------------------------------------------
 def run_points(config: TrainConfig, points: list[dict[str, float]], metric: str, eval_episodes: int,
-               root: Path | None, first_number: int = 0, on_chunk: Callable | None = None) -> list[Trial]:
+               root: WriteFolder | None, first_number: int = 0, on_chunk: Callable | None = None) -> list[Trial]:
     """Train `points` x seeds in one program (points of one structure), score, and save each
     trial (when `root`)."""
     results = train_points(config, points, on_chunk=on_chunk)
