@@ -78,6 +78,11 @@ def read_record(path: Path) -> dict[str, Any]:
                        hint="the run folder is damaged")
     if record.get("kind") != "qlearn-run" or not isinstance(record.get("config"), dict):
         raise QlearnError(f"{record_path} is not a qlearn run record; was this folder written by qlearn?")
+    named = {key: record["config"].get(key) for key in ("env", "algo")}
+    missing = [key for key, value in named.items() if not isinstance(value, str)]
+    if missing:  # without them the config's defaults would stand in for the run's own
+        raise QlearnError(f"{record_path} has no {missing[0]} name in its config (qlearn always writes one); "
+                          "the run folder is damaged.")
     return record
 
 

@@ -22,13 +22,14 @@ sentence naming it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import json
 import platform
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -221,6 +222,18 @@ class LoadedRun:
         return frame
 
 
+@contextlib.contextmanager
+def _config_errors(path: Path) -> Iterator[None]:
+    """A config in run.json that TrainConfig or the builders choke on, as one sentence naming it."""
+    try:
+        yield
+    except QlearnError:
+        raise
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({type(error).__name__}: "
+                          f"{str(error)[:200]}).") from None
+
+
 def load(path, network=None, params: str = "best") -> LoadedRun:
     """Read the run folder `path` back (see the module docstring for its files).
 
@@ -233,20 +246,25 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
     record = read_record(path)
     if params not in ("best", "final"):
         raise QlearnError(f"params must be 'best' or 'final', got {params!r}.")
-    from qlearn.training.build import prepare
+    from qlearn.training.build import make_env, prepare
+    from qlearn.training.config import validate
     from qlearn.training.kinds import kind_of
     from qlearn.training.lanes import initial_agent_states
 
-    try:
+    with _config_errors(path):
         config = TrainConfig.from_dict(record["config"])
         kind = kind_of(config)
-        network = kind.saved_network(path) if network is None else network
-        env, points, agents = prepare(config, network=network)
-    except QlearnError:
-        raise
-    except (TypeError, KeyError, ValueError, AttributeError) as error:
-        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({type(error).__name__}: "
-                          f"{str(error)[:200]}).") from None
+        validate(config)
+        env = make_env(config)
+    saved = kind.saved_network(path, env.spec) if network is None else None
+    with _config_errors(path):
+        try:
+            env, points, agents = prepare(config, env=env, network=saved if network is None else network)
+        except QlearnError as error:
+            if saved is None:
+                raise
+            # The config was fine when it trained; the network rebuilt from the file may be too big.
+            raise QlearnError(f"The network {path / 'network.json'} describes cannot be rebuilt: {error}") from None
     summary = read_summary(path)
     template = initial_agent_states(config, env, agents, kind)
     states, qtable, params_file = kind.load_state(path, template, agents, env, params)

@@ -94,8 +94,8 @@ def load_network(path: Path, template, agents, env, params: str = "best"):
     return states, table, params_file
 
 
-def saved_network(path: Path):
-    """The built-in network network.json describes."""
+def saved_network(path: Path, spec=None):
+    """The built-in network network.json describes (for the env `spec` when given: its actions)."""
     from qlearn.agents.networks import build_network
 
     info_path = path / "network.json"
@@ -104,11 +104,15 @@ def saved_network(path: Path):
     info = read_json(info_path, max_bytes=1 << 20, what="network description", expect=dict)
     described = info.get("network")
     if described is None:
-        raise QlearnError(f"{path} trained a network of the user's own; pass it again: qlearn.load(path, network=...).")
+        raise QlearnError(f"{info_path} says the run trained a network of the user's own; pass it again: "
+                          "qlearn.load(path, network=...).")
     if not _is_network_description(described):
         raise QlearnError(f"The network description {info_path} does not describe a network qlearn builds (it needs "
                           "a kind, n_actions and a list of hidden layer sizes, all positive whole numbers); "
                           "the run folder is damaged.")
+    if spec is not None and described["n_actions"] != spec.n_actions:
+        raise QlearnError(f"The network description {info_path} has {described['n_actions']:,} actions, but the run's "
+                          f"env {spec.id} has {spec.n_actions}; the run folder is damaged.")
     return build_network(described["n_actions"], tuple(described.get("hidden", ())), described.get("dueling", False),
                          linear=described["kind"] == "linear")
 
@@ -120,8 +124,9 @@ def _is_network_description(described) -> bool:
         return isinstance(value, int) and not isinstance(value, bool) and value >= 1
 
     hidden = described.get("hidden", []) if isinstance(described, dict) else None
+    layers = isinstance(hidden, list) and all(count(units) for units in hidden)
     return (isinstance(described, dict) and described.get("kind") in ("linear", "mlp") and count(described.get("n_actions"))
-            and isinstance(hidden, list) and all(count(units) for units in hidden)
+            and layers and (described["kind"] == "linear" or len(hidden) >= 1)
             and isinstance(described.get("dueling", False), bool))
 
 

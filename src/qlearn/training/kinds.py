@@ -59,7 +59,8 @@ class AgentKind:
         train_host: `(config, env, points, agents, on_chunk) -> TrainResult` on a Gymnasium env.
         save_state: `(result, path)` writes the agent's learned state into the run folder.
         load_state: `(path, template, agents, env, params) -> (states, qtable, params_file)`.
-        saved_network: `(path) -> network or None` the network a saved run needs rebuilt first.
+        saved_network: `(path, spec) -> network or None` the network a saved run needs rebuilt first
+            (checked against the env's `spec`).
         summary_extras: `(config, result) -> dict` the kind's extra keys in summary.json.
         checked_parts: `(agent_states [L]) -> {name: pytree [L, ...]}` the numbers that stop
             training when one is not finite ("Q-values"; a network's "loss" and "parameters",
@@ -112,7 +113,7 @@ def _chunk_steps(config: TrainConfig) -> int:
     return config.chunk_steps
 
 
-def _no_network(path) -> None:
+def _no_network(path, spec=None) -> None:
     return None
 
 
