@@ -8,7 +8,8 @@ evaluation log) and on the evaluation key, and the length of the next chunk on t
 
     trees  lanes, best_params, best_return, solved_step, solved_seconds, eval_key (None: absent)
     meta   chunk_log, eval_log, plan {"before": [L] episodes before the last chunk or None,
-           "blocks": blocks it ran}
+           "blocks": blocks it ran}, seconds_spent (the run's clock at the checkpoint, so that
+           `solved_seconds` goes on counting from there after a resume)
 
 A checkpoint of format 1 (the lanes alone, before this module) still resumes, as it did then.
 """
@@ -40,6 +41,7 @@ class Progress:
         eval_key: uint32 key data the next greedy evaluation draws from (None: none yet).
         plan_before: [L] episodes done before the last chunk (None at the start); plan_blocks:
             the blocks the last chunk ran.
+        seconds_spent: seconds of training at the checkpoint (`TrainResult.clock_seconds`).
     """
 
     lanes: Lane
@@ -52,6 +54,7 @@ class Progress:
     eval_key: np.ndarray | None = None
     plan_before: np.ndarray | None = None
     plan_blocks: int = 0
+    seconds_spent: float = 0.0
 
 
 _RECORDS = ("best_params", "best_return", "solved_step", "solved_seconds", "eval_key")
@@ -64,7 +67,8 @@ def progress_of(result) -> Progress:
     as_host = lambda tree: None if tree is None else jax.tree.map(np.asarray, tree)  # noqa: E731
     return Progress(lanes=result.lanes, chunk_log=list(result.chunk_log), eval_log=list(result.eval_log),
                     **{name: as_host(getattr(result, name)) for name in _RECORDS},
-                    plan_before=result.plan_before, plan_blocks=result.plan_blocks)
+                    plan_before=result.plan_before, plan_blocks=result.plan_blocks,
+                    seconds_spent=result.clock_seconds())
 
 
 def carry_on(result, progress: Progress) -> None:
@@ -73,6 +77,7 @@ def carry_on(result, progress: Progress) -> None:
     result.train_seconds = sum(chunk["seconds"] for chunk in progress.chunk_log)
     for name in CARRIED:
         setattr(result, name, getattr(progress, name))
+    result.seconds_before = progress.seconds_spent
 
 
 def write(result, folder: Path) -> None:
@@ -81,7 +86,8 @@ def write(result, folder: Path) -> None:
     trees = {"lanes": progress.lanes, **{name: getattr(progress, name) for name in _RECORDS}}
     before = None if progress.plan_before is None else np.asarray(progress.plan_before).astype(int).tolist()
     meta = {"chunk_log": progress.chunk_log, "eval_log": progress.eval_log,
-            "plan": {"before": before, "blocks": int(progress.plan_blocks)}}
+            "plan": {"before": before, "blocks": int(progress.plan_blocks)},
+            "seconds_spent": float(progress.seconds_spent)}
     write_checkpoint(Path(folder) / CHECKPOINT, trees, meta)
 
 
@@ -101,17 +107,23 @@ def read(folder: Path, template: Lane, params_template: Any = None, record_chunk
     trees, meta = read_checkpoint(path, {name: tree for name, tree in templates.items() if tree is not None})
     plan = meta.get("plan")
     before = plan.get("before") if isinstance(plan, dict) else None
+    spent = meta.get("seconds_spent", 0.0)  # absent from checkpoints written before it was kept
     if not (isinstance(meta["chunk_log"], list) and isinstance(meta.get("eval_log", []), list)
             and isinstance(plan, dict) and isinstance(plan.get("blocks", 0), int)
-            and (before is None or (isinstance(before, list) and len(before) == n_lanes))):
-        raise QlearnError(f"{path} has damaged metadata (its chunk log, evaluation log or plan); the run cannot "
-                          "be resumed from it.")
+            and (before is None or (isinstance(before, list) and len(before) == n_lanes))
+            and _is_seconds(spent)):
+        raise QlearnError(f"{path} has damaged metadata (its chunk log, evaluation log, plan or clock); the run "
+                          "cannot be resumed from it.")
     return Progress(lanes=_on_device(trees["lanes"]), chunk_log=list(meta["chunk_log"]),
                     eval_log=list(meta.get("eval_log") or []),
                     best_params=None if trees.get("best_params") is None else _on_device(trees["best_params"]),
                     **{name: trees.get(name) for name in _RECORDS[1:]},
                     plan_before=None if before is None else np.asarray(before),
-                    plan_blocks=plan.get("blocks", 0))
+                    plan_blocks=plan.get("blocks", 0), seconds_spent=float(spent))
+
+
+def _is_seconds(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value < float("inf")
 
 
 def _on_device(tree):

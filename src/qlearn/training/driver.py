@@ -66,12 +66,12 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
     # Made before the chunk program compiles: a deep kind starts compiling its evaluation rollouts
     # in the background here, alongside (see `native_returns`).
     summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
-        config, env, agents[0], params, states), began)
+        config, env, agents[0], params, states))
     started = time.perf_counter()
     chunk_steps = kind.chunk_length(config)
     compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes, chunk_log=[],
-                         compile_seconds=time.perf_counter() - started, train_seconds=0.0)
+                         compile_seconds=time.perf_counter() - started, train_seconds=0.0, began=began)
     if resume is not None:
         carry_on(result, resume)
     block = kind.block_steps(agents[0])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Callable
 
 import jax
@@ -66,8 +65,8 @@ class GreedyEvaluations:
     network).
     """
 
-    def __init__(self, config: TrainConfig, spec, returns: Callable[[], Callable], began: float):
-        self.config, self.began = config, began
+    def __init__(self, config: TrainConfig, spec, returns: Callable[[], Callable]):
+        self.config = config
         self.threshold = solve_threshold(config, spec)
         self.returns = returns()
 
@@ -79,7 +78,7 @@ class GreedyEvaluations:
         result.eval_key = np.asarray(jax.random.key_data(key))
         mean = np.asarray(returns).mean(axis=1)
         steps = np.asarray(states.step)
-        seconds = time.perf_counter() - self.began
+        seconds = result.clock_seconds()  # it goes on across a resume
         result.eval_log.append({"step": steps.tolist(), "seconds": seconds, "mean_return": mean.tolist()})
         if result.best_return is None:
             result.best_return = np.full(n_lanes, -np.inf)

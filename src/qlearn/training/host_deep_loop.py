@@ -204,9 +204,9 @@ def train_host_deep(config, env, points, agents, kind, on_chunk: Callable | None
     n_lanes = len(points) * config.seeds
     run, host_step = start(config, env, agents, n_lanes, kind)
     per_chunk = max(1, kind.chunk_length(config) // (agent.config.train_frequency * agent.num_envs))
-    summarise = kind.summariser(config, env.spec, lambda: host_greedy_returns(config, env, agent), began)
+    summarise = kind.summariser(config, env.spec, lambda: host_greedy_returns(config, env, agent))
     result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=as_lanes(run, agent.num_envs),
-                         chunk_log=[], compile_seconds=0.0, train_seconds=0.0)
+                         chunk_log=[], compile_seconds=0.0, train_seconds=0.0, began=began)
     try:
         while lane_active(run, config.episodes, config.steps).any():
             started = time.perf_counter()

@@ -53,7 +53,7 @@ class AgentKind:
         make_block: `(env, agent, episodes, steps) -> run_block(lane, params) -> lane`.
         chunk_length: `(config) -> int` env steps per lane of a full chunk.
         lane_stats: `(agent_state_before, agent_state_after) -> dict` per-chunk numbers of a lane.
-        summariser: `(config, spec, returns, began) -> summarise(result) -> bool` called after
+        summariser: `(config, spec, returns) -> summarise(result) -> bool` called after
             each chunk; True stops training. `returns` is a zero-argument factory of the greedy
             evaluation function `(states [L]) -> [L, episodes]` returns (built only if used).
         train_host: `(config, env, points, agents, on_chunk) -> TrainResult` on a Gymnasium env.

@@ -151,11 +151,11 @@ def recent_mean_return(lanes: Lane, window: int = 100) -> jax.Array:
     return jax.vmap(one)(lanes)
 
 
-def target_return_reached(config: TrainConfig, spec, returns, began: float):
+def target_return_reached(config: TrainConfig, spec, returns):
     """`summarise(result) -> bool` of a tabular run: True once every lane's mean return over its last
-    100 episodes reaches `config.target_return` (never without one). `spec`, `returns` and
-    `began` are the deep kind's (`GreedyEvaluations`); a Q-table is judged on its training episodes."""
-    del spec, returns, began
+    100 episodes reaches `config.target_return` (never without one). `spec` and `returns` are the
+    deep kind's (`GreedyEvaluations`); a Q-table is judged on its training episodes."""
+    del spec, returns
 
     def summarise(result) -> bool:
         if config.target_return is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
@@ -28,13 +29,16 @@ class TrainResult:
             (`step` [L], `seconds` since training began, `mean_return` [L]).
         best_params: deep agents: each lane's network parameters [L] at its best evaluation.
         best_return: [L] the best evaluation mean return of each lane (deep agents).
-        solved_seconds: [L] seconds from the start of `train` (compile included) to the
+        solved_seconds: [L] seconds of training (`clock_seconds`, compile included) to the
             evaluation at which each lane was first solved; nan if never.
         solved_step: [L] env steps of the lane at that evaluation (-1 if never).
         eval_key: uint32 key data the next greedy evaluation draws its episodes from (deep
             agents on native envs; None before the first evaluation).
         plan_before: [L] episodes done before the last chunk; plan_blocks: the blocks it ran
             (what the next chunk's length is chosen from, `chunks.blocks_for_next_chunk`).
+        began: `time.perf_counter()` when this process's `train` began (not saved).
+        seconds_before: seconds the run spent in the processes before it was resumed (their
+            `clock_seconds` at the checkpoint; 0 for a run that was not resumed).
     """
 
     config: TrainConfig
@@ -54,6 +58,12 @@ class TrainResult:
     eval_key: np.ndarray | None = None
     plan_before: np.ndarray | None = None
     plan_blocks: int = 0
+    began: float | None = None
+    seconds_before: float = 0.0
+
+    def clock_seconds(self) -> float:
+        """Seconds of training so far, over every process it ran in (compile included)."""
+        return self.seconds_before + (0.0 if self.began is None else time.perf_counter() - self.began)
 
     @property
     def n_lanes(self) -> int:
