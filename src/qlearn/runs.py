@@ -41,7 +41,6 @@ from qlearn.training.config import TrainConfig, points_to_json
 
 RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
-DEEP_FILES = ("params_best.msgpack", "params_final.msgpack", "network.json")
 # metrics.csv's columns that every run has (grid hyperparameters that vary come after "seed").
 METRICS_KEYS = ("point", "seed", "episode", "return", "length")
 
