@@ -22,13 +22,14 @@ sentence naming it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import json
 import platform
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -40,7 +41,6 @@ from qlearn.training.config import TrainConfig, points_to_json
 
 RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
-DEEP_FILES = ("params_best.msgpack", "params_final.msgpack", "network.json")
 # metrics.csv's columns that every run has (grid hyperparameters that vary come after "seed").
 METRICS_KEYS = ("point", "seed", "episode", "return", "length")
 
@@ -54,26 +54,6 @@ def default_run_dir(config: TrainConfig, root: Path = DEFAULT_ROOT, prefix: str 
     while path.exists():
         n += 1
         path = base.with_name(f"{base.name}-{n}")
-    return path
-
-
-def prepare_run_dir(path: Path, overwrite: bool = False) -> Path:
-    """Create a tuning job's folder; refuse a non-empty existing one unless `overwrite`.
-
-    Training runs open their folder with `qlearn.run_folder.open_for_writing` (a lock, and an
-    overwrite that keeps the old run until the new one has finished); the tune package still
-    calls this (MERGE: move it to open_for_writing too)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise QlearnError(f"{path} is a file, not a folder; give --out a folder path.")
-    if path.exists() and any(path.iterdir()):
-        if not overwrite:
-            raise QlearnError(f"{path} already exists and is not empty; choose another --out, pass --overwrite, "
-                              "or --resume it.")
-        for name in ("run.json", "metrics.csv", "summary.json", "checkpoint.npz", "qtable.npy",
-                     "qtable_a.npy", "qtable_b.npy", *DEEP_FILES):
-            (path / name).unlink(missing_ok=True)
-    path.mkdir(parents=True, exist_ok=True)
     return path
 
 
@@ -241,6 +221,18 @@ class LoadedRun:
         return frame
 
 
+@contextlib.contextmanager
+def _config_errors(path: Path) -> Iterator[None]:
+    """A config in run.json that TrainConfig or the builders choke on, as one sentence naming it."""
+    try:
+        yield
+    except QlearnError:
+        raise
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({type(error).__name__}: "
+                          f"{str(error)[:200]}).") from None
+
+
 def load(path, network=None, params: str = "best") -> LoadedRun:
     """Read the run folder `path` back (see the module docstring for its files).
 
@@ -253,20 +245,25 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
     record = read_record(path)
     if params not in ("best", "final"):
         raise QlearnError(f"params must be 'best' or 'final', got {params!r}.")
-    from qlearn.training.build import prepare
+    from qlearn.training.build import make_env, prepare
+    from qlearn.training.config import validate
     from qlearn.training.kinds import kind_of
     from qlearn.training.lanes import initial_agent_states
 
-    try:
+    with _config_errors(path):
         config = TrainConfig.from_dict(record["config"])
         kind = kind_of(config)
-        network = kind.saved_network(path) if network is None else network
-        env, points, agents = prepare(config, network=network)
-    except QlearnError:
-        raise
-    except (TypeError, KeyError, ValueError, AttributeError) as error:
-        raise QlearnError(f"{path / 'run.json'} has a config qlearn cannot use ({type(error).__name__}: "
-                          f"{str(error)[:200]}).") from None
+        validate(config)
+        env = make_env(config)
+    saved = kind.saved_network(path, env.spec) if network is None else None
+    with _config_errors(path):
+        try:
+            env, points, agents = prepare(config, env=env, network=saved if network is None else network)
+        except QlearnError as error:
+            if saved is None:
+                raise
+            # The config was fine when it trained; the network rebuilt from the file may be too big.
+            raise QlearnError(f"The network {path / 'network.json'} describes cannot be rebuilt: {error}") from None
     summary = read_summary(path)
     template = initial_agent_states(config, env, agents, kind)
     states, qtable, params_file = kind.load_state(path, template, agents, env, params)
