@@ -169,12 +169,16 @@ def test_grid_lanes_carry_their_point_and_match_training_it_alone(short_run):
         alpha, gamma = points[grid.lane_point(lane)]
         assert alphas[lane] == np.float32(alpha) and gammas[lane] == np.float32(gamma)
     np.testing.assert_array_equal(grid.episodes_done, 200)
-    # Seeds are common random numbers: lane (p, i) equals training point p alone with seed i.
+    # Seeds are common random numbers: lane (p, i) plays exactly the episodes of point p trained
+    # alone with seed i. Its Q-values agree to float32 rounding, not always bit for bit: on two
+    # CPU devices the grid's 8 lanes run 4 to a device, vectorised, and a run of 2 seeds one to a
+    # device, unbatched, and the two compiled loops may round a multiply-add differently.
     alone = {0: short_run, 3: train(**{**SHORT, "alpha": 0.5, "gamma": 0.99})}
     for point, result in alone.items():
         lanes = slice(2 * point, 2 * point + 2)
         np.testing.assert_array_equal(np.asarray(grid.lanes.metrics[lanes]), np.asarray(result.lanes.metrics))
-        np.testing.assert_array_equal(np.asarray(grid.agent_states.q[lanes]), np.asarray(result.agent_states.q))
+        np.testing.assert_allclose(np.asarray(grid.agent_states.q[lanes]), np.asarray(result.agent_states.q),
+                                   rtol=2e-6, atol=1e-6)
     # and the points really differ
     assert not np.array_equal(np.asarray(grid.agent_states.q[0:2]), np.asarray(grid.agent_states.q[6:8]))
 
