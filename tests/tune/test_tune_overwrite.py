@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import qlearn.tune.search as search
-from qlearn.errors import QlearnError
+from qlearn.errors import QlearnError, RunInterrupted
 from qlearn.tune import tune
 
 TINY = dict(seeds=2, episodes=50, eval_episodes=5)
@@ -67,3 +67,47 @@ def test_overwrite_refuses_a_folder_that_is_not_a_tuning(tmp_path):
     with pytest.raises(QlearnError, match="no tune.json, so it is not a qlearn tuning"):
         tune("FrozenLake-v1", "q-learning", {"alpha": [0.1]}, out=mine, overwrite=True, **TINY)
     assert snapshot(mine) == {"thesis.tex": b"precious"} and beside(mine) == []
+
+
+def press_ctrl_c(*args, **kwargs):
+    raise KeyboardInterrupt
+
+
+def test_ctrl_c_after_the_trials_says_which_are_saved_and_that_the_tuning_is_unfinished(tmp_path, monkeypatch):
+    monkeypatch.setattr(search, "rank", press_ctrl_c)  # every trial saved, tune.json not yet written
+    out = tmp_path / "tune"
+    with pytest.raises(RunInterrupted) as raised:
+        tune("FrozenLake-v1", "q-learning", {"alpha": [0.1, 0.5, 0.9]}, out=out, **TINY)
+    sentence = str(raised.value)
+    assert "3 finished trials (trial-000, trial-001, trial-002) are saved" in sentence and "no tune.json" in sentence
+    assert all((out / f"trial-00{i}" / "summary.json").is_file() for i in range(3))
+    assert not (out / "tune.json").exists() and beside(out) == []  # no lock or partial folder left
+
+
+def test_ctrl_c_before_any_trial_removes_the_new_folder_and_says_so(tmp_path, monkeypatch):
+    monkeypatch.setattr(search, "run_programs", press_ctrl_c)
+    out = tmp_path / "tune"
+    with pytest.raises(RunInterrupted, match="before any trial finished; nothing was saved, so .* was removed"):
+        tune("FrozenLake-v1", "q-learning", {"alpha": [0.1, 0.5]}, out=out, **TINY)
+    assert not out.exists() and beside(out) == []
+
+
+def test_ctrl_c_during_an_overwrite_keeps_the_previous_tuning(old_tuning, monkeypatch):
+    before = snapshot(old_tuning)
+    monkeypatch.setattr(search, "rank", press_ctrl_c)
+    with pytest.raises(RunInterrupted, match="new tuning was discarded and .* still holds the previous one"):
+        tune("FrozenLake-v1", "q-learning", {"alpha": [0.2, 0.4]}, out=old_tuning, overwrite=True, **TINY)
+    assert snapshot(old_tuning) == before and beside(old_tuning) == []
+
+
+def test_qlearn_tune_prints_the_sentence_and_exits_130_on_ctrl_c(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from qlearn.cli import app
+
+    monkeypatch.setattr(search, "rank", press_ctrl_c)
+    out = tmp_path / "tune"
+    result = CliRunner().invoke(app, ["tune", "FrozenLake-v1", "--grid", "alpha=0.1,0.5", "--seeds", "2",
+                                      "--episodes", "50", "--eval-episodes", "5", "--out", str(out)])
+    assert result.exit_code == 130, result.output
+    assert "2 finished trials" in result.output and "Traceback" not in result.output

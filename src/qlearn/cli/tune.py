@@ -17,13 +17,13 @@ import typer
 from rich.table import Table
 
 import qlearn.cli._api as _api
-from qlearn.cli.common import JSON_HELP, console, emit_json, fmt, friendly
+from qlearn.cli.common import JSON_HELP, console, emit_json, errors, fmt, friendly
 from qlearn.cli.deep import PANEL, deep_config
 from qlearn.cli.env_args import parse_env_args
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
 from qlearn.cli.timing import profile_parameter, stamp, timed
 from qlearn.cli.train import NOT_TRAIN_OPTIONS, given_values, train_options
-from qlearn.errors import QlearnError
+from qlearn.errors import QlearnError, RunInterrupted
 
 TUNE_HELP = "Search hyperparameters over many seeds; rank configs by IQM with 95% intervals; save every trial."
 FIXED_PANEL = "Fixed settings (a --grid axis searches one instead)"
@@ -145,10 +145,15 @@ def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], deep: list[Co
         raise QlearnError(f"{', '.join(named)} apply to deep agents; add --algo dqn (or q-network), or drop them.")
     else:
         settings = {**TUNE_DEFAULTS, **given}
-    result = tuning.tune(env, algo, space, metric=values["metric"], search=values["search"], n_trials=values["trials"],
-                         backend=values["backend"], out=values["out"], overwrite=values["overwrite"],
-                         address=values["address"], trials_per_task=values["trials_per_task"], track=values["track"],
-                         env_kwargs=parse_env_args(env, values["env_arg"]), **settings)
+    try:
+        result = tuning.tune(env, algo, space, metric=values["metric"], search=values["search"],
+                             n_trials=values["trials"], backend=values["backend"], out=values["out"],
+                             overwrite=values["overwrite"], address=values["address"],
+                             trials_per_task=values["trials_per_task"], track=values["track"],
+                             env_kwargs=parse_env_args(env, values["env_arg"]), **settings)
+    except RunInterrupted as interrupted:  # its sentence says what the folder holds
+        errors.print(str(interrupted))
+        raise typer.Exit(130) from None
     data = stamp(result.to_dict())
     if values["as_json"]:
         return emit_json(data)

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from qlearn.errors import QlearnError
+from qlearn.errors import QlearnError, RunInterrupted
 from qlearn.interrupts import files_may_be_written
 from qlearn.run_folder import TUNE_RECORD, WriteFolder, open_for_writing
 from qlearn.agents.dqn_config import DQNConfig
@@ -97,56 +97,78 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
             points = points[:n_trials]
         for group in by_structure(points):  # an impossible layout is refused before anything is written
             with_structure(config, split_point(group[0])[0])
-    with contextlib.ExitStack() as holding:  # the tuning folder's lock, held until tune.json is written
-        root: WriteFolder | None = None
-        if save:
-            import qlearn.runs as runs
+    opened: list[WriteFolder] = []  # the tuning folder, once open: what a Ctrl-C sentence reads
+    try:
+        with contextlib.ExitStack() as holding:  # the tuning folder's lock, held until tune.json is written
+            root: WriteFolder | None = None
+            if save:
+                import qlearn.runs as runs
 
-            target = Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}")
-            files_may_be_written()  # under `qlearn tune`, a Ctrl-C from here is a KeyboardInterrupt
-            # One writer (a second tune here is refused, naming this pid); an overwrite tunes beside the old one.
-            root = holding.enter_context(open_for_writing(target, config.env, overwrite=overwrite, record=TUNE_RECORD))
-        tracker = None
-        if track is not None:
-            from qlearn.trackers import compose, make_tracker
+                target = Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}")
+                files_may_be_written()  # under `qlearn tune`, a Ctrl-C from here is a KeyboardInterrupt
+                # One writer (a second tune here is refused, naming this pid); an overwrite tunes beside the old one.
+                root = holding.enter_context(open_for_writing(target, config.env, overwrite=overwrite, record=TUNE_RECORD))
+                opened.append(root)
+            tracker = None
+            if track is not None:
+                from qlearn.trackers import compose, make_tracker
 
-            if root is None:
-                raise QlearnError("Tracking needs a tuning folder; leave save=True.")
-            tracker = make_tracker(track, root.path, {**config.to_dict(), "backend": backend, "metric": metric,
-                                                 "space": str(space)}, experiment=f"tune-{env}")
-            on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
+                if root is None:
+                    raise QlearnError("Tracking needs a tuning folder; leave save=True.")
+                tracker = make_tracker(track, root.path, {**config.to_dict(), "backend": backend, "metric": metric,
+                                                     "space": str(space)}, experiment=f"tune-{env}")
+                on_chunk = compose(on_chunk, tracker) if backend != "ray" else on_chunk
 
-        if backend == "optuna":
-            from qlearn.tune.backends import run_optuna
+            if backend == "optuna":
+                from qlearn.tune.backends import run_optuna
 
-            trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
-        else:
-            trials, info = run_programs(config, points, metric, eval_episodes, root, backend, on_chunk,
-                                        address=address, trials_per_task=trials_per_task)
-        ranked = rank(trials, metric)
-        if not ranked or ranked[0].state != "complete":
-            raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
-        result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
-                            out=None if root is None else str(root.target), wall_seconds=time.perf_counter() - started,
-                            info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
-                                  "search": "tpe" if backend == "optuna" else search,
-                                  "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
-                                  "space_source": space_source,
-                                  **info})
-        if root is not None:
-            from qlearn.runs import write_json
+                trials, info = run_optuna(config, space, metric, n_trials or 20, eval_episodes, root, on_chunk)
+            else:
+                trials, info = run_programs(config, points, metric, eval_episodes, root, backend, on_chunk,
+                                            address=address, trials_per_task=trials_per_task)
+            ranked = rank(trials, metric)
+            if not ranked or ranked[0].state != "complete":
+                raise QlearnError("Every trial was pruned; train longer (--episodes) or prune less.")
+            result = TuneResult(trials=ranked, best=ranked[0], metric=metric, backend=backend,
+                                out=None if root is None else str(root.target), wall_seconds=time.perf_counter() - started,
+                                info={"env": config.env, "algo": algo, "seeds": seeds, "episodes": episodes,
+                                      "search": "tpe" if backend == "optuna" else search,
+                                      "space": {k: (str(v) if isinstance(v, Range) else v) for k, v in space.items()},
+                                      "space_source": space_source,
+                                      **info})
+            if root is not None:
+                from qlearn.runs import write_json
 
-            write_json(root.path / TUNE_RECORD, {"kind": "qlearn-tune", **result.to_dict()})  # last: it marks the tuning finished
-        if tracker is not None:
-            for trial in ranked:
-                if trial.state == "complete":
-                    tracker.log({"trial/iqm": trial.iqm, "trial/ci_low": trial.ci[0], "trial/ci_high": trial.ci[1]},
-                                trial.number)
-            tracker.log_summary({"best": {"iqm": result.best.iqm, "ci_low": result.best.ci[0],
-                                          "ci_high": result.best.ci[1], "number": result.best.number,
-                                          **result.best.params}, "wall_seconds": result.wall_seconds})
-            tracker.close()
-        return result
+                write_json(root.path / TUNE_RECORD, {"kind": "qlearn-tune", **result.to_dict()})  # last: it marks the tuning finished
+            if tracker is not None:
+                for trial in ranked:
+                    if trial.state == "complete":
+                        tracker.log({"trial/iqm": trial.iqm, "trial/ci_low": trial.ci[0], "trial/ci_high": trial.ci[1]},
+                                    trial.number)
+                tracker.log_summary({"best": {"iqm": result.best.iqm, "ci_low": result.best.ci[0],
+                                              "ci_high": result.best.ci[1], "number": result.best.number,
+                                              **result.best.params}, "wall_seconds": result.wall_seconds})
+                tracker.close()
+            return result
+    except KeyboardInterrupt:  # the folder's lock is let go and an empty new folder removed by now
+        raise RunInterrupted(opened[0].target if opened else out, config.env,
+                             interrupted_tuning_sentence(opened[0] if opened else None)) from None
+
+
+def interrupted_tuning_sentence(root: WriteFolder | None) -> str:
+    """What an interrupted tuning left, read from its folder (after its lock was let go)."""
+    if root is None:
+        return "Tuning interrupted before its folder was made; nothing was saved."
+    if root.replacing:
+        return f"Tuning interrupted; the new tuning was discarded and {root.target} still holds the previous one."
+    saved = sorted(p.parent.name for p in root.path.glob("trial-*/summary.json")) if root.path.is_dir() else []
+    if not saved:
+        gone = "" if root.path.exists() else f", so {root.path} was removed"
+        return f"Tuning interrupted before any trial finished; nothing was saved{gone}; start again."
+    listed = ", ".join(saved[:3]) + (", ..." if len(saved) > 3 else "")
+    return (f"Tuning interrupted; {len(saved)} finished trial{'s' if len(saved) > 1 else ''} ({listed}) "
+            f"{'are' if len(saved) > 1 else 'is'} saved in {root.path}, but no {TUNE_RECORD}, so it is not a "
+            "finished tuning: `qlearn eval` a trial, or tune again with another --out.")
 
 
 def tune_config(base: TrainConfig, fixed: dict[str, Any]) -> TrainConfig:
