@@ -95,3 +95,11 @@ def test_knapsack_stops_at_budget_and_budget_aware_wins():
     assert aware.clicks.mean() < 1.1 * aware.oracle_clicks
     with pytest.raises(QlearnError, match="budget"):
         knapsack.simulate(rates, costs, 0.0, strategies.thompson(), 4, jax.random.key(0))
+
+
+def test_regret_ci_is_the_normal_interval_of_the_mean():
+    # [1, 2, 3, 4]: mean 2.5, sample sd sqrt(5/3); the 95% half-width is 1.959964 * sd / 2.
+    low, high = simulate.regret_ci(np.array([1.0, 2.0, 3.0, 4.0]))
+    half = 1.959963984540054 * np.sqrt(5 / 3) / 2
+    assert low == pytest.approx(2.5 - half, rel=1e-12) and high == pytest.approx(2.5 + half, rel=1e-12)
+    assert simulate.regret_ci(np.array([7.0])) == (7.0, 7.0)  # one run: no spread to estimate

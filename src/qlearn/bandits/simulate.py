@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from statistics import NormalDist
 from typing import Sequence
 
 import jax
@@ -235,12 +236,13 @@ def testbed(strategy: Strategy, horizon: int, runs: int, key, n_arms: int = 10) 
 
 
 def regret_ci(pseudo_regret: np.ndarray, level: float = 0.95) -> tuple[float, float]:
-    """Normal-approximation confidence interval of the mean final regret over runs."""
-    from scipy.stats import norm
+    """Normal-approximation confidence interval of the mean final regret over runs.
 
+    The quantile comes from the standard library's `NormalDist` (scipy.stats, for this one
+    number, took a second to import after every simulation)."""
     values = np.asarray(pseudo_regret, np.float64)
     mean = values.mean()
     if len(values) < 2:
         return float(mean), float(mean)
-    half = norm.ppf(0.5 + level / 2) * values.std(ddof=1) / np.sqrt(len(values))
+    half = NormalDist().inv_cdf(0.5 + level / 2) * values.std(ddof=1) / np.sqrt(len(values))
     return float(mean - half), float(mean + half)
