@@ -43,6 +43,9 @@ RUN_FORMAT = 1
 DEFAULT_ROOT = Path("runs")
 # metrics.csv's columns that every run has (grid hyperparameters that vary come after "seed").
 METRICS_KEYS = ("point", "seed", "episode", "return", "length")
+# Bytes a metrics.csv row may take: a dozen numbers (ids, the varying hyperparameters, the
+# episode's numbers) of at most ~25 characters each are about 300; four times that is the bound.
+METRICS_ROW_BYTES = 1 << 10
 
 
 # -- the folder ------------------------------------------------------------------------------------
@@ -208,13 +211,18 @@ class LoadedRun:
     def metrics(self):
         """metrics.csv as a pandas DataFrame (checked: its columns there, numbers, one row per episode
         run.json says was finished)."""
-        from qlearn.safe_files import read_csv
+        from qlearn.safe_files import CSV_MAX_BYTES, read_csv
 
         path = self.path / "metrics.csv"
-        frame = read_csv(path, columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
         done = self.record.get("episodes_done")
-        if isinstance(done, list) and all(isinstance(n, int) for n in done):
-            expected = sum(min(n, self.config.episodes) for n in done)
+        expected = None
+        if isinstance(done, list) and all(isinstance(n, int) and not isinstance(n, bool) for n in done):
+            expected = sum(min(max(n, 0), self.config.episodes) for n in done)
+        # The episodes run.json counts bound what the file can hold, so a file padded far past
+        # them is refused by its size, before pandas spends seconds parsing it.
+        max_bytes = CSV_MAX_BYTES if expected is None else min(CSV_MAX_BYTES, (64 << 10) + METRICS_ROW_BYTES * expected)
+        frame = read_csv(path, max_bytes=max_bytes, columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
+        if expected is not None:
             if len(frame) != expected:
                 raise QlearnError(f"The metrics file {path} has {len(frame):,} rows, but the run finished "
                                   f"{expected:,} episodes; it was probably cut short or edited.")

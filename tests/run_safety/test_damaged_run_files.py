@@ -61,17 +61,28 @@ def read_back(folder: Path) -> None:
 @pytest.mark.parametrize("how", DAMAGES)
 @pytest.mark.parametrize("name", FILES)
 def test_a_damaged_file_is_one_sentence_naming_it(tabular_run, tmp_path, name, how):
-    folder = tmp_path / "run"
-    shutil.copytree(tabular_run, folder)
+    folder = damaged_copy(tabular_run, tmp_path / "run", name, how)
+    # Trailing bytes or a garble a format tolerates may read; a cut or empty file never does.
+    read_is_one_sentence_naming(lambda: read_back(folder), name, tolerated=how in ("garbled", "oversized"))
+
+
+def damaged_copy(run_folder: Path, folder: Path, name: str, how: str) -> Path:
+    """A copy of `run_folder` at `folder` with its file `name` damaged `how` (see `damaged`)."""
+    shutil.copytree(run_folder, folder)
     path = folder / name
     path.write_bytes(damaged(path.read_bytes(), how))
+    return folder
+
+
+def read_is_one_sentence_naming(read, name: str, tolerated: bool) -> None:
+    """`read()` raises one sentence naming the file `name` (or, when `tolerated`, reads it), within seconds."""
     started = time.perf_counter()
     try:
-        read_back(folder)
+        read()
     except QlearnError as error:
-        assert name in str(error) and "\n" not in str(error).strip()
-    else:  # trailing bytes or a garble a format tolerates may read; a cut or empty file never
-        assert how in ("garbled", "oversized")
+        assert name in str(error) and "\n" not in str(error).strip(), str(error)
+    else:
+        assert tolerated, f"a damaged {name} was read as if whole"
     assert time.perf_counter() - started < 10
 
 
@@ -116,25 +127,15 @@ def read_back_deep(folder: Path, name: str) -> None:
 
 
 def assert_one_sentence_naming(folder: Path, name: str, tolerated: bool) -> None:
-    started = time.perf_counter()
     listing = list_runs(folder.parent)  # the listing never fails; it names a folder it cannot show whole
     assert [row["run_dir"] for row in listing.rows] in ([str(folder)], []) and all(str(folder) in b for b in listing.broken)
-    try:
-        read_back_deep(folder, name)
-    except QlearnError as error:
-        assert name in str(error) and "\n" not in str(error).strip(), str(error)
-    else:
-        assert tolerated, f"a damaged {name} was read as if whole"
-    assert time.perf_counter() - started < 10
+    read_is_one_sentence_naming(lambda: read_back_deep(folder, name), name, tolerated)
 
 
 @pytest.mark.parametrize("how", DAMAGES)
 @pytest.mark.parametrize("name", DEEP_FILES)
 def test_a_damaged_file_of_a_deep_run_is_one_sentence_naming_it(deep_run, tmp_path, name, how):
-    folder = tmp_path / "deep"
-    shutil.copytree(deep_run, folder)
-    path = folder / name
-    path.write_bytes(damaged(path.read_bytes(), how))
+    folder = damaged_copy(deep_run, tmp_path / "deep", name, how)
     # Trailing bytes or a garble a format tolerates may read; a cut, empty or nested file never does.
     assert_one_sentence_naming(folder, name, tolerated=how in ("garbled", "oversized"))
 
@@ -177,3 +178,12 @@ def test_a_run_record_without_its_env_or_algo_is_not_read_as_the_defaults(deep_r
     (folder / "run.json").write_text(json.dumps({**record, "config": {}}))
     with pytest.raises(QlearnError, match=r"run\.json has no env name"):
         qlearn.load(folder)
+
+
+def test_a_metrics_file_padded_past_its_episodes_is_refused_by_its_size(tabular_run, tmp_path):
+    # 2 seeds x 100 episodes: a few kB of rows; 80 MB more is refused before pandas parses any of it.
+    folder = damaged_copy(tabular_run, tmp_path / "run", "metrics.csv", "oversized")
+    started = time.perf_counter()
+    with pytest.raises(QlearnError, match=r"metrics.csv is 80 MiB, more than the 264 KiB such a file may have"):
+        qlearn.load(folder).metrics()
+    assert time.perf_counter() - started < 1
