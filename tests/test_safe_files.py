@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import threading
 import zipfile
 
 import numpy as np
@@ -19,25 +18,9 @@ from qlearn import safe_files
 from qlearn.errors import QlearnError
 from qlearn.runs import write_json, write_npy, write_npz
 
+from hang_guard import call_within
+
 SECONDS = 5.0
-
-
-def call_within(function, *args, **kwargs):
-    """function(*args, **kwargs) in a daemon thread: its result, or the exception it raised; fails
-    the test if it has not returned within SECONDS (a hang)."""
-    outcome = {}
-
-    def target():
-        try:
-            outcome["value"] = function(*args, **kwargs)
-        except BaseException as error:  # noqa: BLE001  (judged by the caller)
-            outcome["error"] = error
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(SECONDS)
-    assert not thread.is_alive(), f"{function.__name__} did not return within {SECONDS} s"
-    return outcome
 
 
 def assert_sentence_or_value(outcome, path):
@@ -83,7 +66,7 @@ KINDS = ("json", "npy", "npz", "msgpack", "csv")
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_valid_file_reads_back(tmp_path, kind):
     path, read = valid_files(tmp_path)[kind]
-    value = assert_sentence_or_value(call_within(read, path), path)
+    value = assert_sentence_or_value(call_within(SECONDS, read, path), path)
     assert value is not None
     if kind == "npy":
         np.testing.assert_array_equal(value, np.arange(24, dtype=np.float32).reshape(2, 3, 4))
@@ -100,7 +83,7 @@ def test_every_truncation_is_a_sentence(tmp_path, kind):
     cuts = sorted({0, 1, 2, 5, 8, 10, len(original) // 3, len(original) // 2, len(original) - 1})
     for cut in cuts:
         path.write_bytes(original[:cut])
-        outcome = call_within(read, path)
+        outcome = call_within(SECONDS, read, path)
         value = assert_sentence_or_value(outcome, path)
         if kind in ("json", "npy", "npz", "msgpack"):  # a cut-off binary or JSON file never passes as whole
             assert value is None, f"{kind} cut at {cut} of {len(original)} bytes was accepted"
@@ -110,7 +93,7 @@ def test_every_truncation_is_a_sentence(tmp_path, kind):
 def test_an_empty_file_says_empty(tmp_path, kind):
     path, read = valid_files(tmp_path)[kind]
     path.write_bytes(b"")
-    error = call_within(read, path)["error"]
+    error = call_within(SECONDS, read, path)["error"]
     assert isinstance(error, QlearnError) and "is empty" in str(error)
 
 
@@ -123,7 +106,7 @@ def test_garbled_bytes_are_a_sentence_or_a_value(tmp_path, kind, data):
     for position in positions:
         original[position] = data.draw(st.integers(0, 255))
     path.write_bytes(bytes(original))
-    assert_sentence_or_value(call_within(read, path), path)
+    assert_sentence_or_value(call_within(SECONDS, read, path), path)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -131,13 +114,13 @@ def test_garbled_bytes_are_a_sentence_or_a_value(tmp_path, kind, data):
 def test_random_bytes_are_a_sentence_or_a_value(tmp_path, kind, junk):
     path, read = valid_files(tmp_path)[kind]
     path.write_bytes(junk)
-    assert_sentence_or_value(call_within(read, path), path)
+    assert_sentence_or_value(call_within(SECONDS, read, path), path)
 
 
 def test_an_oversized_file_is_refused_before_reading(tmp_path):
     path = tmp_path / "big.json"
     path.write_text(json.dumps({"x": "y" * 5000}))
-    error = call_within(safe_files.read_json, path, max_bytes=1000, what="summary")["error"]
+    error = call_within(SECONDS, safe_files.read_json, path, max_bytes=1000, what="summary")["error"]
     assert isinstance(error, QlearnError) and "more than" in str(error) and "summary" in str(error)
 
 
@@ -145,7 +128,7 @@ def test_an_oversized_file_is_refused_before_reading(tmp_path):
 def test_deeply_nested_json_is_refused(tmp_path, depth):
     path = tmp_path / "network.json"
     path.write_text("[" * depth + "]" * depth)
-    error = call_within(safe_files.read_json, path, what="network description")["error"]
+    error = call_within(SECONDS, safe_files.read_json, path, what="network description")["error"]
     assert isinstance(error, QlearnError) and "nested deeper than 64" in str(error)
 
 
@@ -175,7 +158,7 @@ def npy_with_header(path, header: dict, data: bytes = b""):
 def test_a_header_claiming_a_huge_shape_is_refused_without_allocating(tmp_path):
     path = tmp_path / "qtable.npy"
     npy_with_header(path, {"descr": "<f4", "fortran_order": False, "shape": (10**6, 10**6)}, b"\0" * 64)
-    error = call_within(safe_files.read_npy, path, what="Q-table")["error"]
+    error = call_within(SECONDS, safe_files.read_npy, path, what="Q-table")["error"]
     assert isinstance(error, QlearnError) and "header claiming shape (1000000, 1000000)" in str(error)
 
 
@@ -217,7 +200,7 @@ def test_npz_members_are_listed_and_checked_first(tmp_path):
         buffer = io.BytesIO()
         np.lib.format.write_array_header_1_0(buffer, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)})
         archive.writestr("leaf_000.npy", buffer.getvalue())
-    error = call_within(safe_files.read_npz, path, what="checkpoint")["error"]
+    error = call_within(SECONDS, safe_files.read_npz, path, what="checkpoint")["error"]
     assert isinstance(error, QlearnError) and "member 'leaf_000'" in str(error) and "header claiming" in str(error)
     np.savez(path, leaf_000=np.ones(2))
     with pytest.raises(QlearnError, match="lacks the array 'leaf_001'"):
@@ -256,5 +239,5 @@ def test_a_fifo_a_folder_and_a_missing_file_do_not_block(tmp_path):
     fifo = tmp_path / "run.json"
     os.mkfifo(fifo)  # opening a FIFO for reading would block until a writer comes
     for path in (fifo, tmp_path, tmp_path / "missing.json"):
-        error = call_within(safe_files.read_json, path, what="run record")["error"]
+        error = call_within(SECONDS, safe_files.read_json, path, what="run record")["error"]
         assert isinstance(error, QlearnError), error

@@ -3,7 +3,6 @@ shapes it can never accept, and Thompson sampling refuses rewards outside [0, 1]
 
 from __future__ import annotations
 
-import threading
 import time
 
 import jax
@@ -15,22 +14,7 @@ import pytest
 from qlearn.bandits import _sampling, arms, offline, simulate, strategies
 from qlearn.errors import QlearnError
 
-
-def within(seconds, function, *args):
-    """function(*args) in a daemon thread; fails if it has not returned within `seconds`."""
-    outcome = {}
-
-    def target():
-        try:
-            outcome["value"] = function(*args)
-        except BaseException as error:  # noqa: BLE001  (judged by the caller)
-            outcome["error"] = error
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(seconds)
-    assert not thread.is_alive(), f"still running after {seconds} s"
-    return outcome
+from hang_guard import call_within
 
 
 def negative_log(rows=1000, seed=0):
@@ -44,7 +28,7 @@ def test_beta_draws_with_impossible_shapes_are_nan_at_once():
     # never accepts; the loop used to spin for ever on it.
     a = jnp.array([-3.0, 0.5, jnp.nan, 2.0])
     b = jnp.array([1.0, 1.0, 1.0, 3.0])
-    draws = np.asarray(within(30, lambda: _sampling.draw_beta(jax.random.key(0), a, b, (1000,)))["value"])
+    draws = np.asarray(call_within(30, lambda: _sampling.draw_beta(jax.random.key(0), a, b, (1000,)))["value"])
     assert np.isnan(draws[:, :3]).all()  # 0.5 < 1 is outside the plain sampler's domain too
     assert np.isfinite(draws[:, 3]).all() and abs(draws[:, 3].mean() - 0.4) < 0.03  # Beta(2, 3) mean 2/5
 
@@ -59,7 +43,7 @@ def test_valid_beta_draws_are_unchanged_by_the_bound():
 
 def test_thompson_offline_on_negative_rewards_is_a_sentence_not_a_hang():
     policy = offline.from_strategy(strategies.thompson(), name="thompson")
-    outcome = within(30, offline.evaluate, negative_log(), {"thompson": policy}, jax.random.key(0), ["replay"])
+    outcome = call_within(30, offline.evaluate, negative_log(), {"thompson": policy}, jax.random.key(0), ["replay"])
     error = outcome.get("error")
     assert isinstance(error, QlearnError), outcome
     assert "rewards run from -1 to 0" in str(error) and "rescale" in str(error)
