@@ -109,3 +109,31 @@ def test_bad_train_input_imports_no_jax(args, words, tmp_path):
     done, modules = modules_after(args, tmp_path)
     assert done.returncode == 2
     assert heavy(modules) == []
+
+
+def cli_reference_markdown() -> str:
+    """The page `docs/reference/cli.md` renders (`docs/_support/cli_reference.py`)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cli_reference", ROOT / "docs" / "_support" / "cli_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.markdown()
+
+
+@pytest.mark.parametrize("name", ["train", "tune"])
+def test_the_cli_reference_lists_the_real_options_of_the_lazy_commands(name):
+    # The issue: the reference walked the lazy stand-ins, and showed train and tune with no options.
+    section = cli_reference_markdown().split(f"## `qlearn {name}`\n", 1)[1].split("\n## ", 1)[0]
+    for flag in ("--episodes", "--seeds", "--algo", "--json"):
+        assert f"* `{flag}" in section, flag
+
+
+def test_the_root_help_builds_no_lazy_command():
+    from click.testing import CliRunner
+
+    group = typer.main.get_command(app)
+    done = CliRunner().invoke(group, ["--help"])
+    assert done.exit_code == 0 and "train" in done.output
+    assert [name for name, command in group.commands.items()
+            if isinstance(command, LazyCommand) and "command" in vars(command)] == []
