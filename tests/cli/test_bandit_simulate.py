@@ -8,7 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from qlearn.cli.bandit import DEFAULT_ARMS, simulate_strategies
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,13 +55,50 @@ def test_testbed_has_no_bound(tmp_path):
     (("--arms", "0.1,0.2", "--runs", 0), "runs"),
     (("--arms", "0.1,0.2", "--strategies", "thomson"), "known strategies"),
     (("--arms", "0.1,abc"), "not a comma-separated"),
-    ((), "--arms"),
+    (("--arms", "0.1,0.2", "--testbed", "sutton-barto"), "not both"),
+    # The issue: without --arms a bad horizon was answered "give either --arms ... or --testbed".
+    (("--horizon", -5), "--horizon (steps per run) must be a whole number"),
+    (("--horizon", 0), "--horizon (steps per run) must be a whole number"),
+    (("--runs", -1), "--runs must be a whole number"),
+    (("--testbed", "sutton-barto", "--runs", 0), "--runs must be a whole number"),
 ])
 def test_bad_input_is_one_sentence(tmp_path, args, phrase):
     done = run(*args, cwd=tmp_path)
     assert done.returncode == 2, (done.stdout, done.stderr)
     assert "Traceback" not in done.stderr + done.stdout
     assert phrase.lower() in done.stderr.lower(), done.stderr
+
+
+def test_no_problem_given_runs_the_default_one_and_says_so(tmp_path):
+    done = run("--strategies", "ucb1", "--horizon", 50, "--runs", 4, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert f"No --arms or --testbed given: five ads with click rates {DEFAULT_ARMS}" in done.stdout
+    assert json.loads(run("--strategies", "ucb1", "--horizon", 50, "--runs", 4, "--json",
+                          cwd=tmp_path).stdout)["default_problem"] is True
+
+
+def test_strategies_in_one_table_face_the_same_testbeds_run_by_run():
+    # The issue: each strategy drew its own testbeds (fold_in per strategy), so Thompson could
+    # show a lower regret and a lower mean reward than UCB1 at once: it faced other problems.
+    import jax
+
+    from qlearn.bandits import arms, strategies
+
+    chosen = {"thompson": strategies.thompson_gaussian(), "ucb1": strategies.parse("ucb1")}
+    results = simulate_strategies(arms.sutton_barto(10), chosen, 20, 8, jax.random.key(5), quiet=True)
+    drawn = {spec: result.arm_means for spec, result in results.items()}
+    assert drawn["thompson"].shape == (8, 10)
+    np.testing.assert_array_equal(drawn["thompson"], drawn["ucb1"])
+    assert len({tuple(row) for row in drawn["ucb1"]}) == 8  # every run its own problem
+
+
+def test_a_strategy_compared_with_itself_gives_the_same_numbers(tmp_path):
+    done = run("--testbed", "sutton-barto", "--strategies", "thompson,ts", "--horizon", 100, "--runs", 8, "--json",
+               cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)["strategies"]
+    for key in ("regret", "regret_ci", "mean_reward", "clicks_lost", "optimal_action_rate_last100"):
+        assert rows["thompson"][key] == rows["ts"][key], key
 
 
 def test_ch07_example_quick(tmp_path):

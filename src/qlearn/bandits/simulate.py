@@ -46,6 +46,9 @@ class SimResult:
         reward_last100: [R] mean reward over the last 100 steps.
         lai_robbins_bound: the bound at the horizon, or None where it does not apply.
         compile_seconds, run_seconds: timings (compiling apart from running).
+        arm_means: [R, A] each run's arm means at the end (its drawn testbed, for stationary arms;
+            None for contextual bandits). The arms, their rewards and their drift come from keys
+            apart from the strategy's, so strategies simulated with one key face the same problems.
     """
 
     strategy: str
@@ -63,6 +66,7 @@ class SimResult:
     lai_robbins_bound: float | None
     compile_seconds: float = 0.0
     run_seconds: float = 0.0
+    arm_means: np.ndarray | None = None
 
     @property
     def optimal_action_rate_last100(self) -> float:
@@ -183,7 +187,8 @@ def _one_block(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int, runs: 
             jnp.take_along_axis(arms_states.means, best_arm[:, None], -1)[:, 0]
         window = min(LAST, horizon)
         per_run = dict(total_reward=total, pseudo_regret=regret, clicks_lost=lost, pulls=pulls, chose_best=chose_best,
-                       optimal_last100=optimal_late / window, reward_last100=reward_late / window)
+                       optimal_last100=optimal_late / window, reward_last100=reward_late / window,
+                       arm_means=arms_states.means)
         if _sharded[0]:
             curve = jax.lax.psum(curve, "runs")
         return per_run, curve

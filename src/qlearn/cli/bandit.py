@@ -24,6 +24,34 @@ from qlearn.errors import QlearnError
 bandit_app = typer.Typer(**APP_SETTINGS, help="Bandits for ad selection: simulate strategies against the best "
                                                "arm and the Lai-Robbins bound.")
 TESTBEDS = ("sutton-barto",)
+DEFAULT_ARMS = "0.10,0.11,0.12,0.09,0.105"  # five ads a few tenths of a point apart: a close race
+
+
+def check_numbers(horizon: int, runs: int) -> None:
+    """One sentence for a horizon or a run count out of range, before any other check."""
+    from qlearn.limits import check_count
+
+    check_count(horizon, "--horizon (steps per run)", hint="e.g. --horizon 10000")
+    check_count(runs, "--runs", hint="e.g. --runs 1000")
+
+
+def simulate_strategies(bandit, chosen: dict[str, Any], horizon: int, runs: int, key, quiet: bool = False) -> dict:
+    """{spec: SimResult} of every strategy on `bandit`, all on the same `key`.
+
+    Common random numbers: run r of every strategy faces the same drawn arms (a testbed's means)
+    and the same reward noise at each step, so the strategies in one table differ only by what
+    they choose (the strategies draw their own randomness from keys apart from these).
+    """
+    from qlearn.bandits import simulate
+    from qlearn.timings import phase
+
+    results = {}
+    for spec, strategy in chosen.items():
+        if not quiet:
+            errors.print(f"simulating {spec} ({runs:,} runs x {horizon:,} steps)...", highlight=False)
+        with phase("train"):  # the simulation, its compiling apart
+            results[spec] = simulate.run(bandit, strategy, horizon, runs, key)
+    return results
 
 
 def parse_rates(text: str) -> list[float]:
@@ -99,10 +127,21 @@ def simulate_command(
                                                      "the in-process simulation."),
 ):
     """Simulate bandit strategies and report regret against the best arm and the Lai-Robbins bound."""
+    check_numbers(horizon, runs)  # before anything else, each with its own sentence
     if against is not None:
         from qlearn.cli.serve import rehearse_command
 
         return rehearse_command(against, arms, strategies_text, horizon, runs, seed, as_json)
+    if arms is not None and testbed is not None:
+        raise QlearnError("give either --arms or --testbed, not both (e.g. --arms 0.10,0.12 or --testbed sutton-barto).")
+    if testbed is not None and testbed.lower() not in TESTBEDS:
+        raise QlearnError(f"unknown testbed {testbed!r}; the known testbed is sutton-barto.")
+    default_problem = arms is None and testbed is None
+    if default_problem:
+        arms = DEFAULT_ARMS
+        if not as_json:
+            console.print(f"No --arms or --testbed given: five ads with click rates {DEFAULT_ARMS} "
+                          "(give --arms or --testbed sutton-barto for another problem).", highlight=False)
     from qlearn.timings import phase
 
     with phase("import"):
@@ -110,31 +149,22 @@ def simulate_command(
         import numpy as np
 
         from qlearn.bandits import arms as arms_lib
-        from qlearn.bandits import regret, simulate
+        from qlearn.bandits import regret
 
     started = time.perf_counter()
-    if (arms is None) == (testbed is None):
-        raise QlearnError("give either --arms with click rates (e.g. --arms 0.10,0.12) or --testbed sutton-barto.")
-    if testbed is not None and testbed.lower() not in TESTBEDS:
-        raise QlearnError(f"unknown testbed {testbed!r}; the known testbed is sutton-barto.")
-    simulate.check_sizes(horizon, runs)
     bandit = arms_lib.bernoulli(parse_rates(arms)) if arms is not None else arms_lib.sutton_barto(10)
     chosen = parse_strategies(strategies_text, gaussian=bandit.kind == "gaussian")
-    key = jax.random.key(seed)
-    results = {}
-    for index, (spec, strategy) in enumerate(chosen.items()):
-        if not as_json:
-            errors.print(f"simulating {spec} ({runs:,} runs x {horizon:,} steps)...", highlight=False)
-        with phase("train"):  # the simulation, its compiling apart
-            results[spec] = simulate.run(bandit, strategy, horizon, runs, jax.random.fold_in(key, index))
+    results = simulate_strategies(bandit, chosen, horizon, runs, jax.random.key(seed), quiet=as_json)
+    from qlearn.bandits.simulate import regret_ci
+
     bound = regret.bandit_bound(bandit, horizon)
     summary = {
-        "horizon": horizon, "runs": runs, "bandit": bandit.name, "seed": seed,
+        "horizon": horizon, "runs": runs, "bandit": bandit.name, "seed": seed, "default_problem": default_problem,
         "arms": None if bandit.fixed_means is None else [float(m) for m in bandit.fixed_means],
         "lai_robbins_bound": bound, "wall_seconds": time.perf_counter() - started,
         "strategies": {spec: {
             "regret": float(result.pseudo_regret.mean()),
-            "regret_ci": list(simulate.regret_ci(result.pseudo_regret)),
+            "regret_ci": list(regret_ci(result.pseudo_regret)),
             "mean_reward": result.mean_reward,
             "mean_reward_last100": result.mean_reward_last100,
             "optimal_action_rate_last100": result.optimal_action_rate_last100,
@@ -171,7 +201,7 @@ def simulate_command(
         console.print("The Lai-Robbins bound does not apply here (the testbed draws new arms every run).")
     if plot is not None:
         console.print(f"Regret plot saved to [bold]{plot}[/]")
-    console.print(f"{summary['wall_seconds']:.1f} s in all.")
+    console.print(f"{summary['timings']['total']:.1f} s in all.", highlight=False)
 
 
 # -- A/B tests and offline evaluation ----------------------------------------------------------
