@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from qlearn.run_folder import WriteFolder, record_or_none, remove_if_empty
+from qlearn.storage import CHECKPOINT
 
 FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
 IGNORED_PRESS = "Saving what is done; please wait.\n"
@@ -134,16 +135,25 @@ class CtrlC:
 def settle_interrupted(write: WriteFolder) -> str:
     """What to tell the user after an interrupted run, read from its folder (call under its lock).
 
-    A folder this run created that holds nothing is removed (it would only pass for a run).
+    A folder this run created that holds nothing is removed (it would only pass for a run). An
+    overwrite's partial with a checkpoint is kept as `X.partial` (`qlearn.run_folder.replacing`
+    moves it there as the block ends), beside the old run it has not replaced.
     """
-    if write.replacing:
-        return f"Interrupted; the new run was discarded and {write.target} still holds the previous run."
     folder = write.path
+    has_checkpoint = (folder / CHECKPOINT).is_file()
+    if write.replacing and not has_checkpoint:
+        return f"Interrupted; the new run was discarded and {write.target} still holds the previous run."
+    if write.replacing or (write.path != write.target and has_checkpoint):
+        steps = _saved_env_steps(folder)
+        held = "" if steps is None else f" ({steps:,} env steps)"
+        return (f"Interrupted; {write.target} still holds the previous run, and the new run's finished chunks"
+                f"{held} are kept in {write.resumable}, which replaces it once finished; carry on with: "
+                f"qlearn train {write.env_id} --resume {write.resumable}")
     if write.checkpoint_kept():
         steps = _saved_env_steps(folder)
         held = "" if steps is None else f" ({steps:,} env steps in {folder})"
         return (f"Interrupted; every finished chunk is saved{held}. Carry on with: "
-                f"qlearn train {write.env_id} --resume {write.target}")
+                f"qlearn train {write.env_id} --resume {write.resumable}")
     if write.created and folder.is_dir():
         remove_if_empty(folder)
     if not folder.exists():

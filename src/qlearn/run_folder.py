@@ -15,10 +15,13 @@ A crash after step 1 leaves no X but a complete partial and the old run side by 
 `recover_interrupted_swap` (run under the lock before anything else) finishes the swap then, and
 removes what a crash left at any other moment (an unfinished partial, a half-removed old run,
 temporary files of an interrupted atomic write). A new run that fails is removed and X is
-untouched, and so it is when the block returns without the new run.json saying "finished" (after
-a Ctrl-C the run code handled): the overwrite happens whole or not at all, so an interrupted
-overwrite cannot be resumed (that would need the swap to outlive the process); the Ctrl-C
-message says so.
+untouched: a failing or killed overwrite keeps the old run and nothing else.
+
+An overwrite that the run code stopped on Ctrl-C (the block returns, the new run.json not
+"finished") keeps the old run too, and its partial is kept beside it as `X.partial` (a stable
+name, see `kept_partial`) when it saved a checkpoint: `--resume X.partial` carries it on, under
+X's lock, and swaps it in for X once it has finished. While `X.partial` waits there a new
+`--overwrite` of X is refused (it would have to throw that saved work away).
 """
 
 from __future__ import annotations
@@ -125,6 +128,20 @@ def sibling(folder: Path, role: str, pid: int | None = None) -> Path:
     return folder.with_name(f"{folder.name}.{role}-{os.getpid() if pid is None else pid}")
 
 
+def kept_partial(folder: Path) -> Path:
+    """`X.partial`: the interrupted overwrite of the run folder X, kept to be resumed."""
+    folder = Path(folder)
+    return folder.with_name(f"{folder.name}.{PARTIAL}")
+
+
+def partial_target(folder: Path) -> Path | None:
+    """X for a kept partial `X.partial` (the run it replaces once resumed to the end), else None."""
+    folder = Path(folder)
+    suffix = f".{PARTIAL}"
+    return folder.with_name(folder.name[:-len(suffix)]) if folder.name.endswith(suffix) and folder.name != suffix \
+        else None
+
+
 def siblings(folder: Path, role: str) -> dict[int, Path]:
     """The `X.<role>-<pid>` folders beside X, by pid."""
     folder = Path(folder)
@@ -144,15 +161,18 @@ def recover_interrupted_swap(folder: Path) -> None:
 
     X missing beside an `X.old-<pid>`: the crash came between the two renames, so that pid's
     partial run was finished; finish the swap (without a finished partial, put the old run back).
-    Then every other partial and old folder is a leftover: nobody else may write them while we
-    hold the lock.
+    Then every other `X.partial-<pid>` and old folder is a leftover: nobody else may write them
+    while we hold the lock. A kept `X.partial` (an interrupted overwrite, resumable) is left alone.
     """
     folder = Path(folder)
     partials, olds = siblings(folder, PARTIAL), siblings(folder, OLD)
+    kept = kept_partial(folder)
     if not folder.exists() and olds:
         paired = [pid for pid in olds if pid in partials and is_finished_run(partials[pid])]
         if paired:  # the new run was complete: finish its swap
             os.replace(partials.pop(max(paired)), folder)
+        elif is_finished_run(kept):  # a resumed partial had finished: finish its swap
+            os.replace(kept, folder)
         else:  # only the old run is left (its partial was moved away by hand): put it back
             os.replace(olds.pop(max(olds)), folder)
         _sync_folder(folder.parent)
@@ -193,9 +213,11 @@ class WriteFolder:
     """Where a run writes while it is made.
 
     Attributes:
-        path: the folder to write now (the run folder, or `X.partial-<pid>` under --overwrite).
-        target: the run folder the run ends up in (what to print, record and resume).
-        replacing: True while an overwrite writes beside the old run (an interrupted one is lost).
+        path: the folder to write now (the run folder, `X.partial-<pid>` under --overwrite, or a
+            kept `X.partial` being resumed).
+        target: the run folder the run ends up in (what to print and record).
+        replacing: True while an overwrite writes a fresh partial beside the old run (a failure
+            removes it; an interruption keeps it as `X.partial` if it saved a checkpoint).
         created: True when this call created `path` (a run that saved nothing may remove it).
         env_id: the run's env, for the resume command in messages.
     """
@@ -206,13 +228,19 @@ class WriteFolder:
     created: bool
     env_id: str
 
+    @property
+    def resumable(self) -> Path:
+        """The folder `--resume` carries this run on from after an interruption."""
+        return kept_partial(self.target) if self.replacing or self.path != self.target else self.target
+
     def checkpoint_kept(self) -> bool:
         """Whether a checkpoint of this run will be on disk after a failure (an overwrite's is not)."""
         return not self.replacing and (self.path / CHECKPOINT).is_file()
 
     def storage_errors(self):
         """A context turning a full disk or an unwritable path while writing into one sentence."""
-        return storage_errors(self.path, self.env_id, self.target, self.replacing)
+        return storage_errors(self.path, self.env_id, self.target if self.replacing else self.resumable,
+                              self.replacing)
 
 
 @contextlib.contextmanager
@@ -226,7 +254,8 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
     returns unfinished (the old run untouched). `record` is the file that makes the folder what
     it is, run.json for a training, tune.json for a tuning (`qlearn.tune`): --overwrite replaces
     only a folder that holds it.
-    With `resume` the existing run folder is written in place. A full disk or an unwritable path,
+    With `resume` the existing run folder is written in place; a kept partial `X.partial` is
+    written in place under X's lock and swapped in for X once it has finished. A full disk or an unwritable path,
     while taking the lock, making the folder or writing inside the block, is a `StorageError`
     sentence naming the path and saying what is kept and how to go on. A new run folder made
     here that still holds nothing when the block raises is removed.
@@ -234,6 +263,10 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
     folder = Path(folder)
     with storage_errors(folder, env_id):
         _refuse_non_folder(folder)
+    if resume and partial_target(folder) is not None and (folder / RUN_RECORD).is_file():
+        with _resuming_partial(folder, env_id) as write:
+            yield write
+        return
     with storage_errors(folder, env_id), RunFolderLock(folder):
         recover_interrupted_swap(folder)
         if resume:
@@ -249,6 +282,10 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
                 raise QlearnError(f"{folder} holds files but no {record}, so it is not a qlearn {_NOUNS[record]}; "
                                   f"--overwrite replaces only {_NOUNS[record]}s, so choose another --out "
                                   "(or remove that folder yourself).")
+            if kept_partial(folder).exists():
+                raise QlearnError(f"{kept_partial(folder)} holds an interrupted overwrite of {folder}; carry it on "
+                                  f"with: qlearn train {env_id} --resume {kept_partial(folder)}, or remove it "
+                                  "first to start the overwrite again.")
             # Translated outside `replacing`, so that the swap's own errors are sentences too.
             with storage_errors(folder, env_id, replacing=True), replacing(folder) as staging:
                 yield WriteFolder(staging, folder, replacing=True, created=True, env_id=env_id)
@@ -269,8 +306,10 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
 @contextlib.contextmanager
 def replacing(folder: Path) -> Iterator[Path]:
     """A fresh `folder.partial-<pid>` to write a run into, swapped in for `folder` when the block
-    ends with the new run finished (its run.json says so), removed otherwise: when the block
-    raises, or returns after an interruption it handled. Hold `folder`'s lock around it."""
+    ends with the new run finished (its run.json says so). When the block raises it is removed;
+    when it returns unfinished (an interruption the run code handled) it is kept as
+    `folder.partial` for `--resume` if it saved a checkpoint, else removed. Hold `folder`'s lock
+    around it."""
     folder = Path(folder)
     staging = sibling(folder, PARTIAL)
     staging.mkdir(parents=True)
@@ -279,10 +318,32 @@ def replacing(folder: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    if not is_finished_run(staging):
+    if is_finished_run(staging):
+        swap_in(staging, folder)
+    elif (staging / CHECKPOINT).is_file() and not kept_partial(folder).exists():
+        os.replace(staging, kept_partial(folder))
+        _sync_folder(folder.parent)
+    else:
         shutil.rmtree(staging, ignore_errors=True)
-        return
-    swap_in(staging, folder)
+
+
+@contextlib.contextmanager
+def _resuming_partial(partial: Path, env_id: str) -> Iterator[WriteFolder]:
+    """Resume the kept partial `X.partial` in place, holding X's lock (one lock for a run and its
+    partial), and swap it in for X once the block leaves it finished."""
+    target = partial_target(partial)
+    with storage_errors(partial, env_id, partial), RunFolderLock(target):
+        recover_interrupted_swap(target)
+        write = WriteFolder(partial, target, replacing=False, created=False, env_id=env_id)
+        with write.storage_errors():
+            yield write
+        if is_finished_run(partial):
+            with storage_errors(partial, env_id, partial):
+                if target.exists():
+                    swap_in(partial, target)
+                else:  # the old run was removed by hand meanwhile: nothing to swap out
+                    os.replace(partial, target)
+                    _sync_folder(target.parent)
 
 
 def is_finished_run(folder: Path) -> bool:

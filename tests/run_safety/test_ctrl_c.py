@@ -95,14 +95,33 @@ def test_ctrl_c_pressed_again_and_again_while_saving_is_ignored(tmp_path):
     assert err.count("Saving what is done; please wait.") == 1
 
 
-def test_an_interrupted_overwrite_keeps_the_previous_run(tmp_path):
+def test_an_interrupted_overwrite_keeps_the_previous_run_and_the_partial_to_resume(tmp_path):
+    # The issue: Ctrl-C during --overwrite left nothing to resume; now the old run stays in place
+    # and the new run's finished chunks wait beside it in run.partial, named with the command.
     folder = tmp_path / "run"
     folder.mkdir()
     record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
     (folder / "run.json").write_text(record)
     child = start_job(folder, 0, 0, "overwrite")
-    wait_for(child, "chunk 2")
+    seen = wait_for(child, "chunk 2")
     press(child, 1)
+    out, err = finish(child)
+    partial = tmp_path / "run.partial"
+    assert (folder / "run.json").read_text() == record and sorted(p.name for p in tmp_path.iterdir()) == ["run",
+                                                                                                       "run.partial"]
+    assert saved_chunks(partial) == last_chunk(seen, out)
+    assert f"{folder} still holds the previous run" in err and f"kept in {partial}" in err
+    assert f"qlearn train Fake-v0 --resume {partial}" in err
+
+
+def test_an_overwrite_interrupted_before_its_first_chunk_discards_the_new_run(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
+    (folder / "run.json").write_text(record)
+    child = start_job(folder, 5, 0, "overwrite")
+    wait_for(child, "compiling")
+    press(child, 2)
     _, err = finish(child)
     assert f"the new run was discarded and {folder} still holds the previous run" in err
     assert (folder / "run.json").read_text() == record and sorted(p.name for p in tmp_path.iterdir()) == ["run"]

@@ -11,7 +11,7 @@ import pytest
 
 from qlearn import run_folder
 from qlearn.errors import QlearnError
-from qlearn.run_folder import lock_path, open_for_writing, recover_interrupted_swap, sibling
+from qlearn.run_folder import kept_partial, lock_path, open_for_writing, recover_interrupted_swap, sibling
 
 
 def write_run(folder: Path, marker: str, status: str = "finished") -> None:
@@ -154,3 +154,53 @@ def test_a_new_run_that_fails_before_saving_leaves_no_empty_folder_but_keeps_a_s
         with open_for_writing(tmp_path / "empty-before", "Taxi-v4"):
             raise RuntimeError
     assert (tmp_path / "empty-before").is_dir()  # the user's own (empty) folder is not ours to remove
+
+
+# -- an interrupted overwrite (issue 17, item 6.9): kept beside the old run, resumed, swapped in --------
+def interrupted_overwrite(folder: Path) -> dict[str, bytes]:
+    """Overwrite `folder` with a run that saved a checkpoint and was stopped (the block returns
+    unfinished, as the run code does after Ctrl-C); the partial's files."""
+    with open_for_writing(folder, "Taxi-v4", overwrite=True) as write:
+        write_run(write.path, "new", status="running")
+        (write.path / "checkpoint.npz").write_bytes(b"chunk 3")
+        assert write.resumable == kept_partial(folder)
+        return snapshot(write.path)
+
+
+def test_an_interrupted_overwrite_keeps_the_old_run_and_the_partial_beside_it(tmp_path):
+    # The issue: an interrupted overwrite left nothing to resume (or the partial run in X's place).
+    folder = tmp_path / "X"
+    write_run(folder, "old")
+    old = snapshot(folder)
+    partial = interrupted_overwrite(folder)
+    assert snapshot(folder) == old and snapshot(kept_partial(folder)) == partial
+    assert leftovers(folder) == ["X.partial"]
+    with pytest.raises(QlearnError, match=r"X\.partial holds an interrupted overwrite of .*--resume .*X\.partial"):
+        with open_for_writing(folder, "Taxi-v4", overwrite=True):
+            pass
+    assert snapshot(kept_partial(folder)) == partial  # the refusal threw nothing away
+
+
+def test_resuming_the_kept_partial_writes_it_in_place_and_swaps_it_in_once_finished(tmp_path):
+    folder = tmp_path / "X"
+    write_run(folder, "old")
+    old = snapshot(folder)
+    interrupted_overwrite(folder)
+    with open_for_writing(kept_partial(folder), "Taxi-v4", resume=True) as write:  # stopped again
+        assert (write.path, write.target, write.replacing) == (kept_partial(folder), folder, False)
+        assert lock_path(folder).exists() and not lock_path(write.path).exists()  # X's one lock
+        assert write.resumable == kept_partial(folder)
+    assert snapshot(folder) == old and leftovers(folder) == ["X.partial"]
+    with open_for_writing(kept_partial(folder), "Taxi-v4", resume=True) as write:
+        write_run(write.path, "new, finished")
+        new = snapshot(write.path)
+    assert snapshot(folder) == new and leftovers(folder) == []
+
+
+def test_recovery_finishes_the_swap_of_a_resumed_partial(tmp_path):
+    folder = tmp_path / "X"
+    write_run(sibling(folder, "old", pid=9), "old")
+    write_run(kept_partial(folder), "new")  # finished; the crash came between the two renames
+    new = snapshot(kept_partial(folder))
+    recover_interrupted_swap(folder)
+    assert snapshot(folder) == new and leftovers(folder) == []

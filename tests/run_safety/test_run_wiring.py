@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from qlearn.agents.dqn_config import DQNConfig
-from qlearn.errors import QlearnError, RunFolderBusy, StorageError, TrainingDiverged
+from qlearn.errors import QlearnError, RunFolderBusy, RunInterrupted, StorageError, TrainingDiverged
 from qlearn.run_folder import lock_path
 from qlearn.training import TrainConfig, run
 
@@ -180,3 +180,29 @@ def test_memory_for_every_lane_is_refused_within_a_second(monkeypatch):
     with pytest.raises(QlearnError, match="per-episode metrics"):
         prepare(TrainConfig(**{**SMALL, "episodes": 2_000_000_000, "seeds": 4}))
     assert time.perf_counter() - started < 1.0
+
+
+def test_an_interrupted_overwrite_keeps_both_runs_and_its_resume_swaps_the_new_one_in(old_run, tmp_path):
+    # The issue: Ctrl-C during --overwrite left nothing to resume; now the old run stays, the new
+    # run's chunks wait in X.partial, and --resume of that partial finishes it and swaps it in.
+    folder = tmp_path / "X"
+    shutil.copytree(old_run, folder)
+    before = folder_bytes(folder)
+    longer = TrainConfig(**{**SMALL, "episodes": 300})
+
+    def press_ctrl_c(result):
+        if len(result.chunk_log) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # stops after the next chunk, as a press would
+
+    with pytest.raises(RunInterrupted) as interrupted:
+        run(longer, out=folder, overwrite=True, progress=False, on_chunk=press_ctrl_c)
+    partial = tmp_path / "X.partial"
+    assert folder_bytes(folder) == before and (partial / "checkpoint.npz").is_file()
+    assert interrupted.value.run_dir == partial
+    assert f"{folder} still holds the previous run" in str(interrupted.value)
+    assert f"qlearn train FrozenLake-v1 --resume {partial}" in str(interrupted.value)
+    resumed = run(resume=partial, progress=False)
+    assert resumed.path == folder and sorted(p.name for p in tmp_path.iterdir()) == ["X"]
+    record = json.loads((folder / "run.json").read_text())
+    assert record["status"] == "finished" and record["config"]["episodes"] == 300
+    assert resumed.summary.run_dir == str(folder)
