@@ -30,7 +30,8 @@ class RunListing:
 
     Attributes:
         rows: one dict per run, newest first (run_dir, env, algo, seeds, episodes, status,
-            created, mean_return, modified: run.json's mtime in seconds since the epoch).
+            created, settings: the algo and its key hyperparameters as a short phrase,
+            mean_return, modified: run.json's mtime in seconds since the epoch).
         broken: one sentence per folder that was skipped or shown incomplete, naming it.
     """
 
@@ -104,12 +105,43 @@ def _row(folder: Path) -> dict[str, Any]:
         if not isinstance(value, types) or isinstance(value, bool):
             raise _Broken(f"{RUN_RECORD}'s {key!r} is a {type(value).__name__}, which qlearn never writes")
         row[name] = value
+    row["settings"] = settings_phrase(config)
     row["mean_return"], row["summary_problem"] = _mean_return(folder / "summary.json")
     try:
         row["modified"] = record_path.stat().st_mtime
     except OSError as error:
         raise _Broken(f"{RUN_RECORD} cannot be read ({error.strerror})") from None
     return row
+
+
+# The hyperparameters that tell two runs of one algo apart, as a listing shows them.
+TABULAR_SETTINGS = ("alpha", "gamma", "epsilon")
+
+
+def settings_phrase(config: dict[str, Any]) -> str:
+    """The algo and its key hyperparameters, e.g. "q-learning alpha 0.1 gamma 0.9 epsilon 0.1", "dqn preset
+    cartpole" or "dqn lr 0.001"; a value of a type qlearn never writes is left out."""
+    algo = str(config.get("algo"))
+    if isinstance(config.get("preset"), str):
+        return f"{algo} preset {config['preset']}"
+    dqn = config.get("dqn")
+    if isinstance(dqn, dict):
+        rate = _number_text(dqn.get("learning_rate"))
+        return algo if rate is None else f"{algo} lr {rate}"
+    if algo == "random":
+        return algo
+    parts = [f"{name} {text}" for name in TABULAR_SETTINGS if (text := _number_text(config.get(name))) is not None]
+    if config.get("epsilon_decay") is not None:
+        parts.append("decaying")
+    return " ".join([algo, *parts])
+
+
+def _number_text(value) -> str | None:
+    """0.1 -> "0.1", a grid [0.1, 0.5] -> "0.1,0.5"; None for anything else."""
+    values = value if isinstance(value, list) else [value]
+    if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return None
+    return ",".join(f"{v:g}" for v in values)
 
 
 def _mean_return(path: Path) -> tuple[float | None, str | None]:

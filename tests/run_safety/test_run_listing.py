@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from qlearn import runs
-from qlearn.run_listing import list_runs
+from qlearn.run_listing import list_runs, settings_phrase
 
 
 def write_run(root: Path, name: str, mtime: float, mean_return=1.5, record: dict | None = None) -> Path:
@@ -70,9 +70,23 @@ def test_rows_hold_what_the_runs_table_shows_newest_first(tmp_path):
     assert listing.broken == []
     assert listing.rows == [
         {"run_dir": str(tmp_path / "b"), "env": "FrozenLake-v1", "algo": "sarsa", "seeds": None, "episodes": None,
-         "status": "running", "created": None, "mean_return": None, "modified": 2_000},
+         "status": "running", "created": None, "settings": "sarsa", "mean_return": None, "modified": 2_000},
         {"run_dir": str(tmp_path / "a"), "env": "Taxi-v4", "algo": "q-learning", "seeds": 4, "episodes": 100,
-         "status": "finished", "created": "2025-01-01T00:00:00", "mean_return": -3.25, "modified": 1_000}]
+         "status": "finished", "created": "2025-01-01T00:00:00", "settings": "q-learning", "mean_return": -3.25,
+         "modified": 1_000}]
+
+
+@pytest.mark.parametrize("config, phrase", [
+    ({"algo": "q-learning", "alpha": 0.1, "gamma": 0.99, "epsilon": 0.1}, "q-learning alpha 0.1 gamma 0.99 epsilon 0.1"),
+    ({"algo": "sarsa", "alpha": [0.1, 0.5], "gamma": 0.9, "epsilon": 1, "epsilon_decay": 0.999},
+     "sarsa alpha 0.1,0.5 gamma 0.9 epsilon 1 decaying"),
+    ({"algo": "dqn", "preset": "cartpole", "dqn": {"learning_rate": 0.001}}, "dqn preset cartpole"),
+    ({"algo": "dqn", "dqn": {"learning_rate": 0.00025}}, "dqn lr 0.00025"),
+    ({"algo": "random", "alpha": 0.1}, "random"),
+    ({"algo": "q-learning", "alpha": "lots", "gamma": True, "epsilon": [0.1, None]}, "q-learning"),  # not ours: left out
+])
+def test_the_settings_phrase_tells_runs_of_one_algo_apart(config, phrase):
+    assert settings_phrase(config) == phrase
 
 
 @pytest.mark.parametrize("summary, problem", [("{trunc", "summary.json is not valid JSON"),

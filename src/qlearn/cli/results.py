@@ -14,46 +14,49 @@ from rich.table import Table
 import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, errors, fmt, friendly
 from qlearn.cli.env_args import parse_env_args
-from qlearn.cli.timing import stamp, timed
+from qlearn.cli.timing import stamp, timed, timing_lines
 from qlearn.errors import QlearnError
 
 RUN_HELP = "A run folder written by `qlearn train`."
+BEST_IN_TIME_LIMIT = "best within the time limit"
 
 
-def results_table(summary: dict[str, Any], title: str) -> Table:
-    """Random baseline vs trained agent vs optimum, in one table."""
+def results_table(summary: dict[str, Any], subject: str) -> Table:
+    """Random baseline vs trained agent (vs the optimum, where one is known), in one table titled
+    `subject` and the rows it shows ("Taxi-v4: random vs trained vs optimum")."""
     evaluation = summary["eval"]
     optimum = evaluation.get("optimal") or {}
     random_ = evaluation.get("random") or {}
-    table = Table(title=title, title_justify="left")
+    shown = ["random", "trained"] + (["optimum"] if optimum else [])
+    seeds = len(evaluation.get("per_seed_mean_return") or [])
+    notes = [f"Trained: its greedy policy, {evaluation['episodes']:,} episodes x {seeds} seeds."]
+    table = Table(title=f"{subject}: {' vs '.join(shown)}", title_justify="left", caption_justify="left")
     for column in ("", "mean return", "success rate", "mean length"):
         table.add_column(column, justify="right" if column else "left")
+    # Row labels stay short (at most 33 characters), so that at 80 columns they never wrap.
     kind = "exact" if random_.get("exact") else "simulated"
     table.add_row(f"random policy ({kind})", fmt(random_.get("mean_return")),
                   fmt(random_.get("success_rate"), 3), fmt(random_.get("mean_length"), 1))
-    table.add_row(f"trained {summary['algo']} (greedy, {evaluation['episodes']} episodes x "
-                  f"{len(evaluation.get('per_seed_mean_return') or [])} seeds)",
-                  fmt(evaluation.get("mean_return")), fmt(evaluation.get("success_rate"), 3),
-                  fmt(evaluation.get("mean_length"), 1))
+    table.add_row(f"trained {summary['algo']}", fmt(evaluation.get("mean_return")),
+                  fmt(evaluation.get("success_rate"), 3), fmt(evaluation.get("mean_length"), 1))
     if evaluation.get("exact_mean_return") is not None:
         table.add_row("trained, exact expected return", fmt(evaluation["exact_mean_return"]), "", "")
     if optimum:
         table.add_row("optimum (value iteration)", fmt(optimum["mean_return"]),
                       fmt(optimum.get("success_rate"), 3), fmt(optimum.get("mean_length"), 1))
-        table.add_row("best possible within the time limit", fmt(optimum["horizon_optimum"]), "", "")
+        table.add_row(BEST_IN_TIME_LIMIT, fmt(optimum["horizon_optimum"]), "", "")
     threshold = evaluation.get("reward_threshold")
     if threshold is not None:
-        note = ""
         if optimum and threshold > optimum["horizon_optimum"] + 1e-9:
-            note = " (above the true optimum: unreachable)"
-        table.add_row(f"Gymnasium reward_threshold{note}", fmt(float(threshold)), "", "")
+            notes.append("Gymnasium's reward_threshold is above the true optimum: unreachable.")
+        table.add_row("Gymnasium reward_threshold", fmt(float(threshold)), "", "")
+    table.caption = " ".join(notes)
     return table
 
 
 def print_timing(summary: dict[str, Any]) -> None:
-    console.print(f"{summary['env_steps']:,} env steps in {summary['train_seconds']:.2f} s "
-                  f"({summary['steps_per_second']:,.0f} steps/s) after {summary['compile_seconds']:.2f} s compiling; "
-                  f"{summary['wall_seconds']:.1f} s in all.")
+    """The timing lines of a training, the numbers `--profile` shows (`qlearn.cli.timing`)."""
+    console.print(timing_lines(summary), highlight=False)
 
 
 @friendly
@@ -100,7 +103,7 @@ def optimal_command(
     for column in ("mean return", "mean length", "success rate"):
         table.add_column(column, justify="right")
     table.add_row("greedy optimal", fmt(data["mean_return"], 3), fmt(data["mean_length"], 2), fmt(data["success_rate"], 3))
-    table.add_row("best possible within the time limit", fmt(data["horizon_optimum"], 3), "", "")
+    table.add_row(BEST_IN_TIME_LIMIT, fmt(data["horizon_optimum"], 3), "", "")
     table.add_row("uniformly random", fmt(data["random_return"], 3), fmt(data["random_length"], 2),
                   fmt(data["random_success_rate"], 3))
     console.print(table)
@@ -123,13 +126,39 @@ def runs_command(
     if not rows:
         console.print(f"No runs under {root}/ yet; try `qlearn quickstart`.")
         return
-    table = Table(title=f"Runs under {root}/", title_justify="left")
-    for column in ("run", "env", "algo", "seeds", "episodes", "status", "mean return"):
-        table.add_column(column)
-    for row in rows:
-        table.add_row(row["run_dir"], str(row["env"]), str(row["algo"]), str(row["seeds"]), str(row["episodes"]),
-                      str(row["status"]), fmt(row["mean_return"]))
-    console.print(table)
+    console.print(runs_listing(rows, root, console.width), highlight=False, markup=False, soft_wrap=True)
+
+
+# The columns of a run's line under its folder in `qlearn runs`; the numbers right-aligned, the
+# settings last, so that on a narrow terminal they can take a line of their own.
+LISTING_COLUMNS = ("date", "env", "seeds", "episodes", "status", "mean return", "settings")
+RIGHT_ALIGNED = ("seeds", "episodes", "mean return")
+
+
+def runs_listing(rows: list[dict[str, Any]], root: Path, width: int) -> str:
+    """Every run as its folder on a line of its own (never cut: it is what one copies), then its
+    date, env, budget, status, mean return and settings in aligned columns below it; a line
+    wider than `width` (the terminal's) puts the settings on one more line, indented."""
+    cells = [{"date": (row["created"] or "-")[:16].replace("T", " "), "env": str(row["env"]),
+              "seeds": fmt(row["seeds"]), "episodes": fmt_count(row["episodes"]), "status": str(row["status"]),
+              "mean return": fmt(row["mean_return"]), "settings": str(row["settings"])} for row in rows]
+    widths = {name: max(len(name), *(len(cell[name]) for cell in cells)) for name in LISTING_COLUMNS[:-1]}
+
+    def line(values: dict[str, str]) -> str:
+        columns = "  ".join(values[name].rjust(widths[name]) if name in RIGHT_ALIGNED else values[name].ljust(widths[name])
+                            for name in LISTING_COLUMNS[:-1])
+        whole = f"  {columns}  {values['settings']}"
+        return whole if len(whole) <= width else f"  {columns.rstrip()}\n      {values['settings']}"
+
+    lines = [f"Runs under {root}/, newest first:", line({name: name for name in LISTING_COLUMNS})]
+    for row, cell in zip(rows, cells):
+        lines += [row["run_dir"], line(cell)]
+    return "\n".join(lines)
+
+
+def fmt_count(value) -> str:
+    """10000 -> "10,000"; `-` when missing."""
+    return "-" if value is None else f"{value:,}"
 
 
 @friendly

@@ -3,7 +3,8 @@
 A command decorated with `timed` starts a `qlearn.timings.Stopwatch` counted from the process's
 start (interpreter start-up and the CLI's own imports are `import`), marks its steps with
 `qlearn.timings.phase`, and puts `stamp(summary)` into what it prints. With `--profile` the same
-timings are printed as a small table on stderr once the command is done.
+timings are printed as a small table on stderr once the command is done; the timing lines a
+command prints (`timing_lines`) read the very same dict, so the line and the table always agree.
 """
 
 from __future__ import annotations
@@ -56,3 +57,13 @@ def stamp(summary: dict[str, Any]) -> dict[str, Any]:
     _job["timings"] = stopwatch.timings()
     summary["timings"] = _job["timings"]
     return summary
+
+
+def timing_lines(summary: dict[str, Any]) -> str:
+    """Where a training's time went, from the `timings` that `stamp` put in `summary` (what
+    `--profile` prints): train, compiling (XLA's compile plus tracing) and the whole process."""
+    spent = summary["timings"]
+    compiling = spent["compile"] + spent["trace"]
+    return (f"{summary['env_steps']:,} env steps, {summary['steps_per_second']:,.0f} steps/s while training.\n"
+            f"train {spent['train']:.2f} s, compiling {compiling:.2f} s (compile {spent['compile']:.2f} + trace "
+            f"{spent['trace']:.2f}), {spent['total']:.2f} s in all.")

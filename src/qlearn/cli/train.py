@@ -14,7 +14,7 @@ from typing import Any, Optional
 import typer
 
 import qlearn.cli._api as _api
-from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
+from qlearn.cli.common import JSON_HELP, console, emit_json, errors, friendly
 from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
                              wrappers_from_flags)
 from qlearn.cli.env_args import parse_env_args
@@ -109,14 +109,24 @@ def given_values(options: list[ConfigOption], values: dict[str, Any]) -> dict[st
 def train_job(env: str, shared: list[ConfigOption], deep: list[ConfigOption], values: dict[str, Any]) -> None:
     """Build the config from the flags (or the run being resumed), train, report."""
     resume = values["resume"]
+    env = canonical_env_id(env, say=not values["as_json"])
     config = config_from_run(env, resume) if resume is not None else config_from_flags(env, shared, deep, values)
     summary = run_training(config, values["out"], values["overwrite"], config.eval_episodes, values["as_json"],
                            resume=resume, track=values["track"])
     if values["as_json"]:
         return emit_json(summary)
-    console.print(results_table(summary, f"{config.env}: random vs trained vs optimum"))
+    console.print(results_table(summary, config.env))
     print_timing(summary)
     console.print(f"Saved to [bold]{summary['run_dir']}[/]")
+
+
+def canonical_env_id(env: str, say: bool) -> str:
+    """The id Gymnasium knows today for an old one (Taxi-v2 -> Taxi-v4), said once on stderr, so
+    that the run folder, its record, the tables and `qlearn runs` all name the same env."""
+    canonical = _api.ENV_ALIASES.get(env, env)
+    if say and canonical != env:
+        errors.print(f"{env} is {canonical} in Gymnasium; training {canonical}.", highlight=False)
+    return canonical
 
 
 def config_from_run(env: str, resume: Path):
@@ -164,11 +174,25 @@ def quickstart_command(
     summary = run_training(config, out, False, 1000, as_json, prefix="quickstart")
     if as_json:
         return emit_json(summary)
-    console.print(results_table(summary, "Taxi-v4: random vs trained vs optimum"))
+    console.print(results_table(summary, config.env))
     print_timing(summary)
-    console.print(f"Saved to [bold]{summary['run_dir']}[/]\n\nTry next:\n"
-                  f"  qlearn watch {summary['run_dir']}          play the learned policy\n"
-                  f"  qlearn train Taxi-v4 --algo sarsa --seeds 8   another rule, more seeds\n"
-                  f"  qlearn train FrozenLake-v1 --episodes 20000 --gamma 0.99\n"
-                  f"  qlearn optimal FrozenLake8x8-v1          the true optimum by value iteration\n"
-                  f"  qlearn train CartPole-v1 --algo dqn      a DQN, 4 seeds at once, until solved")
+    console.print(f"Saved to [bold]{summary['run_dir']}[/]", highlight=False)
+    console.print(try_next([
+        (f"qlearn watch {summary['run_dir']}", "play the learned policy"),
+        ("qlearn train Taxi-v4 --algo sarsa --seeds 8", "another rule, more seeds"),
+        ("qlearn train FrozenLake-v1 --episodes 20000 --gamma 0.99", "a slippery lake"),
+        ("qlearn optimal FrozenLake8x8-v1", "the true optimum by value iteration"),
+        ("qlearn train CartPole-v1 --algo dqn", "a DQN, 4 seeds at once, until solved"),
+    ], console.width), highlight=False, markup=False, soft_wrap=True)
+
+
+def try_next(suggestions: list[tuple[str, str]], width: int) -> str:
+    """"Try next:" and each (command, what it does) on one line, the phrases in one column, when
+    they all fit in `width`; else every phrase on a line of its own below its command. A command
+    or a phrase is never broken across lines."""
+    column = 2 + max(len(command) for command, _ in suggestions) + 3
+    one_line = column + max(len(what) for _, what in suggestions) <= width
+    lines = ["", "Try next:"]
+    for command, what in suggestions:
+        lines += [f"  {command}".ljust(column) + what] if one_line else [f"  {command}", f"      {what}"]
+    return "\n".join(lines)

@@ -122,18 +122,33 @@ class Run:
 
 def progress_bar(config: TrainConfig, enabled: bool):
     """(a rich progress bar on stderr, its on_chunk update), or (None, None): episodes, or env steps
-    under a step budget, with the latest greedy evaluation of deep agents."""
+    under a step budget, with the latest greedy evaluation of deep agents.
+
+    Off a terminal (a log file, a pipe, a batch job) a live bar shows nothing until the run ends,
+    so there the update writes one plain line per chunk instead (`progress_line`), flushed.
+    """
     if not enabled:
         return None, None
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    console = Console(stderr=True)
     by_steps = config.steps is not None
+    total = config.steps if by_steps else config.episodes
+    if not console.is_terminal:
+        import sys
+
+        began = time.perf_counter()
+
+        def write_line(result):
+            sys.stderr.write(progress_line(result, total, by_steps, time.perf_counter() - began) + "\n")
+            sys.stderr.flush()
+        return None, write_line
     unit = "steps" if by_steps else "episodes"
     progress = Progress(TextColumn("[bold]training"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} " + unit),
-                        TextColumn("{task.fields[note]}"), TimeElapsedColumn(), console=Console(stderr=True),
+                        TextColumn("{task.fields[note]}"), TimeElapsedColumn(), console=console,
                         transient=True)
-    task = progress.add_task("train", total=config.steps if by_steps else config.episodes, note="")
+    task = progress.add_task("train", total=total, note="")
 
     def update(result):
         last = result.chunk_log[-1]
@@ -143,9 +158,40 @@ def progress_bar(config: TrainConfig, enabled: bool):
         if result.eval_log:
             returns = result.eval_log[-1]["mean_return"]
             note += f" greedy return {min(returns):.1f}..{max(returns):.1f}"
-        done = int(np.min(np.asarray(result.lanes.agent.step))) if by_steps else int(last["episodes_done_min"])
-        progress.update(task, completed=done, note=note)
+        progress.update(task, completed=done_so_far(result, by_steps), note=note)
     return progress, update
+
+
+def done_so_far(result, by_steps: bool) -> int:
+    """Env steps (under a step budget) or episodes every lane has finished."""
+    if by_steps:
+        return int(np.min(np.asarray(result.lanes.agent.step)))
+    return int(result.chunk_log[-1]["episodes_done_min"])
+
+
+def progress_line(result, total: int, by_steps: bool, seconds: float) -> str:
+    """One chunk's progress as plain text: "training: 1,200/10,000 episodes, mean return -150.3
+    (last 100 episodes, all lanes), 12.3 s" (the return left out before an episode ends)."""
+    unit = "steps" if by_steps else "episodes"
+    parts = [f"training: {done_so_far(result, by_steps):,}/{total:,} {unit}"]
+    recent = recent_return(result)
+    if recent is not None:
+        parts.append(f"mean return {recent:,.1f} (last 100 episodes, all lanes)")
+    return ", ".join([*parts, f"{seconds:.1f} s"])
+
+
+def recent_return(result, window: int = 100) -> float | None:
+    """The mean return of every lane's last `window` finished episodes, or None before any ended
+    (or where the lanes keep no per-episode metrics)."""
+    lanes = result.lanes
+    metrics, done = getattr(lanes, "metrics", None), getattr(lanes, "episodes_done", None)
+    if metrics is None or done is None:
+        return None
+    returns = np.asarray(metrics)[..., 0]  # [L, E]
+    done = np.asarray(done).reshape(-1, 1)  # [L, 1]
+    index = np.arange(returns.shape[-1])
+    recent = (index < done) & (index >= done - window)
+    return float(returns[recent].mean()) if recent.any() else None
 
 
 def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str, Any]) -> TrainConfig:
@@ -284,6 +330,9 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
             latest.pop("result", None)
             with timings.phase("evaluate"):
                 evaluation = evaluate(result, episodes=config.eval_episodes, seed=config.seed + 1)
+            # A press during the evaluation asked to stop: the run is not finished (an overwrite
+            # must keep the old run); its checkpoint above holds the whole training, to resume.
+            ctrl_c.stop_if_requested()
             summary = run_summary(result, write.target, evaluation, time.perf_counter() - started)
             with ctrl_c.saving(), timings.phase("save"):
                 saving = {**stopwatch.timings(), "save": None, "total": None}  # the file cannot time its own writing
@@ -294,7 +343,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
             with ctrl_c.saving():
                 if "result" in latest:
                     runs.save_checkpoint(latest["result"], write.path)
-                interrupted = RunInterrupted(write.target, config.env, settle_interrupted(write))
+                interrupted = RunInterrupted(write.resumable, config.env, settle_interrupted(write))
     if interrupted is not None:
         raise interrupted
     if tracker is not None:
