@@ -30,6 +30,6 @@ def run_training(config, out: Optional[Path], overwrite: bool, eval_episodes: in
         run = _api.training().run(config, out=out, resume=resume, track=track, progress=not as_json,
                                   overwrite=overwrite, ctrl_c_exits=True)
     except RunInterrupted as interrupted:
-        errors.print(str(interrupted))
+        errors.print(str(interrupted), highlight=False, soft_wrap=True)  # the resume command stays whole
         raise typer.Exit(130) from None
     return stamp(run.summary.to_dict())  # the process's timings: start-up and the CLI's imports too
