@@ -95,13 +95,19 @@ def test_ctrl_c_pressed_again_and_again_while_saving_is_ignored(tmp_path):
     assert err.count("Saving what is done; please wait.") == 1
 
 
+def finished_run(folder: Path) -> str:
+    """A finished run's run.json in `folder` (what an overwrite must keep); its text."""
+    folder.mkdir()
+    record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
+    (folder / "run.json").write_text(record)
+    return record
+
+
 def test_an_interrupted_overwrite_keeps_the_previous_run_and_the_partial_to_resume(tmp_path):
     # The issue: Ctrl-C during --overwrite left nothing to resume; now the old run stays in place
     # and the new run's finished chunks wait beside it in run.partial, named with the command.
     folder = tmp_path / "run"
-    folder.mkdir()
-    record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
-    (folder / "run.json").write_text(record)
+    record = finished_run(folder)
     child = start_job(folder, 0, 0, "overwrite")
     seen = wait_for(child, "chunk 2")
     press(child, 1)
@@ -116,9 +122,7 @@ def test_an_interrupted_overwrite_keeps_the_previous_run_and_the_partial_to_resu
 
 def test_an_overwrite_interrupted_before_its_first_chunk_discards_the_new_run(tmp_path):
     folder = tmp_path / "run"
-    folder.mkdir()
-    record = json.dumps({"kind": "qlearn-run", "status": "finished", "env_steps": 1})
-    (folder / "run.json").write_text(record)
+    record = finished_run(folder)
     child = start_job(folder, 5, 0, "overwrite")
     wait_for(child, "compiling")
     press(child, 2)
