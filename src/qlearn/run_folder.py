@@ -255,9 +255,9 @@ def open_for_writing(folder: Path, env_id: str, overwrite: bool = False,
     it is, run.json for a training, tune.json for a tuning (`qlearn.tune`): --overwrite replaces
     only a folder that holds it.
     With `resume` the existing run folder is written in place; a kept partial `X.partial` is
-    written in place under X's lock and swapped in for X once it has finished. A full disk or an unwritable path,
-    while taking the lock, making the folder or writing inside the block, is a `StorageError`
-    sentence naming the path and saying what is kept and how to go on. A new run folder made
+    written in place under X's lock and swapped in for X once it has finished. A full disk or an
+    unwritable path, while taking the lock, making the folder or writing inside the block, is a
+    `StorageError` sentence naming the path and saying what is kept and how to go on. A new run folder made
     here that still holds nothing when the block raises is removed.
     """
     folder = Path(folder)

@@ -119,8 +119,8 @@ TABULAR_SETTINGS = ("alpha", "gamma", "epsilon")
 
 
 def settings_phrase(config: dict[str, Any]) -> str:
-    """The algo and its key hyperparameters, e.g. "q-learning alpha 0.1 gamma 0.9 epsilon 0.1", "dqn preset
-    cartpole" or "dqn lr 0.001"; a value of a type qlearn never writes is left out."""
+    """The algo and its key hyperparameters, e.g. "q-learning alpha 0.1 gamma 0.9 epsilon 0.1",
+    "dqn preset cartpole" or "dqn lr 0.001"; a value of a type qlearn never writes is left out."""
     algo = str(config.get("algo"))
     if isinstance(config.get("preset"), str):
         return f"{algo} preset {config['preset']}"

@@ -43,7 +43,7 @@ def trained(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
 def test_an_old_id_is_resolved_once_and_the_canonical_one_named_everywhere(trained):
     # The issue: Taxi-v2 named the run folder and the title while `qlearn runs` said Taxi-v4.
     done, cwd = trained
-    assert done.stderr.count("Taxi-v2 is Taxi-v4 in Gymnasium; training Taxi-v4.") == 1
+    assert done.stderr.count("Taxi-v2 is Taxi-v4 in Gymnasium; using Taxi-v4.") == 1
     assert "Taxi-v4: random vs trained vs optimum" in done.stdout and "Taxi-v2" not in done.stdout
     [folder] = (cwd / "runs").iterdir()
     assert "Taxi-v4" in folder.name and "v2" not in folder.name

@@ -7,9 +7,19 @@ import inspect
 from typing import Any
 
 import qlearn.cli._api as _api
+from qlearn.cli.common import errors
 from qlearn.errors import QlearnError
 
 MAP_EXAMPLE = "--env-arg desc=SFFF,FHFH,FFFH,HFFG"
+
+
+def canonical_env_id(env: str, say: bool) -> str:
+    """The id Gymnasium knows today for an old one (Taxi-v2 -> Taxi-v4), said once on stderr, so
+    that the run folder, its record, the tables and `qlearn runs` all name the same env."""
+    canonical = _api.ENV_ALIASES.get(env, env)
+    if say and canonical != env:
+        errors.print(f"{env} is {canonical} in Gymnasium; using {canonical}.", highlight=False)
+    return canonical
 
 
 def env_signature(env_id: str) -> inspect.Signature | None:

@@ -144,9 +144,11 @@ def runs_listing(rows: list[dict[str, Any]], root: Path, width: int) -> str:
               "mean return": fmt(row["mean_return"]), "settings": str(row["settings"])} for row in rows]
     widths = {name: max(len(name), *(len(cell[name]) for cell in cells)) for name in LISTING_COLUMNS[:-1]}
 
+    def aligned(values: dict[str, str], name: str) -> str:
+        return values[name].rjust(widths[name]) if name in RIGHT_ALIGNED else values[name].ljust(widths[name])
+
     def line(values: dict[str, str]) -> str:
-        columns = "  ".join(values[name].rjust(widths[name]) if name in RIGHT_ALIGNED else values[name].ljust(widths[name])
-                            for name in LISTING_COLUMNS[:-1])
+        columns = "  ".join(aligned(values, name) for name in LISTING_COLUMNS[:-1])
         whole = f"  {columns}  {values['settings']}"
         return whole if len(whole) <= width else f"  {columns.rstrip()}\n      {values['settings']}"
 

@@ -14,10 +14,10 @@ from typing import Any, Optional
 import typer
 
 import qlearn.cli._api as _api
-from qlearn.cli.common import JSON_HELP, console, emit_json, errors, friendly
+from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
 from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
                              wrappers_from_flags)
-from qlearn.cli.env_args import parse_env_args
+from qlearn.cli.env_args import canonical_env_id, parse_env_args
 from qlearn.cli.job import run_training
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
 from qlearn.cli.results import print_timing, results_table
@@ -118,15 +118,6 @@ def train_job(env: str, shared: list[ConfigOption], deep: list[ConfigOption], va
     console.print(results_table(summary, config.env))
     print_timing(summary)
     console.print(f"Saved to [bold]{summary['run_dir']}[/]")
-
-
-def canonical_env_id(env: str, say: bool) -> str:
-    """The id Gymnasium knows today for an old one (Taxi-v2 -> Taxi-v4), said once on stderr, so
-    that the run folder, its record, the tables and `qlearn runs` all name the same env."""
-    canonical = _api.ENV_ALIASES.get(env, env)
-    if say and canonical != env:
-        errors.print(f"{env} is {canonical} in Gymnasium; training {canonical}.", highlight=False)
-    return canonical
 
 
 def config_from_run(env: str, resume: Path):

@@ -19,7 +19,7 @@ from rich.table import Table
 import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, errors, fmt, friendly
 from qlearn.cli.deep import PANEL, deep_config
-from qlearn.cli.env_args import parse_env_args
+from qlearn.cli.env_args import canonical_env_id, parse_env_args
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
 from qlearn.cli.timing import profile_parameter, stamp, timed
 from qlearn.cli.train import NOT_TRAIN_OPTIONS, given_values, train_options
@@ -131,6 +131,7 @@ def tune_command():
 def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], deep: list[ConfigOption],
              values: dict[str, Any]) -> None:
     """Search, print the ranked trials and the best config."""
+    env = canonical_env_id(env, say=not values["as_json"])
     given = given_values(fixed, values)
     given_deep = given_values(deep, values)
     _api.check_settings(given)
