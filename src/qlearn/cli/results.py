@@ -79,7 +79,7 @@ def eval_command(
                      "optimal": evaluation["optimal"], "random": evaluation["random"]})
     if as_json:
         return emit_json(summary)
-    console.print(results_table(summary, f"{loaded.config.env}: {run}"))
+    console.print(results_table(summary, f"{loaded.config.env} ({run})"))
 
 
 @friendly
