@@ -145,3 +145,22 @@ def test_two_root_seeds_of_one_config_have_no_winner(tmp_path):
     assert per_seed[0] != per_seed[1]  # the seeds really trained differently
     comparison = compare([r.path for r in runs])
     assert comparison.winner is None, comparison.reason
+
+
+def test_the_plain_progress_line_holds_the_mean_of_each_lanes_last_100_returns():
+    # Off a terminal each chunk is one line (issue 17, item 6.7); its mean return is hand-checked.
+    import types
+
+    from qlearn.training.runner import progress_line
+
+    returns = np.zeros((2, 300, 6), np.float32)
+    returns[0, :150, 0] = np.arange(150)  # lane 0: 150 episodes done, the last 100 are 50..149
+    returns[1, :20, 0] = -1.0  # lane 1: 20 done
+    lanes = types.SimpleNamespace(metrics=returns, episodes_done=np.array([150, 20]))
+    result = types.SimpleNamespace(lanes=lanes, chunk_log=[{"episodes_done_min": 20}])
+    expected = (np.arange(50, 150).sum() - 20) / 120
+    assert progress_line(result, 300, False, 12.34) == \
+        f"training: 20/300 episodes, mean return {expected:,.1f} (last 100 episodes, all lanes), 12.3 s"
+    nothing_yet = types.SimpleNamespace(lanes=types.SimpleNamespace(metrics=returns, episodes_done=np.array([0, 0])),
+                                        chunk_log=[{"episodes_done_min": 0}])
+    assert progress_line(nothing_yet, 300, False, 1.0) == "training: 0/300 episodes, 1.0 s"
