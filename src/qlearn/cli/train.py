@@ -17,7 +17,7 @@ import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
 from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
                              wrappers_from_flags)
-from qlearn.cli.env_args import parse_env_args
+from qlearn.cli.env_args import canonical_env_id, parse_env_args
 from qlearn.cli.job import run_training
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
 from qlearn.cli.results import print_timing, results_table
@@ -109,12 +109,13 @@ def given_values(options: list[ConfigOption], values: dict[str, Any]) -> dict[st
 def train_job(env: str, shared: list[ConfigOption], deep: list[ConfigOption], values: dict[str, Any]) -> None:
     """Build the config from the flags (or the run being resumed), train, report."""
     resume = values["resume"]
+    env = canonical_env_id(env, say=not values["as_json"])
     config = config_from_run(env, resume) if resume is not None else config_from_flags(env, shared, deep, values)
     summary = run_training(config, values["out"], values["overwrite"], config.eval_episodes, values["as_json"],
                            resume=resume, track=values["track"])
     if values["as_json"]:
         return emit_json(summary)
-    console.print(results_table(summary, f"{config.env}: random vs trained vs optimum"))
+    console.print(results_table(summary, config.env))
     print_timing(summary)
     console.print(f"Saved to [bold]{summary['run_dir']}[/]")
 
@@ -164,11 +165,25 @@ def quickstart_command(
     summary = run_training(config, out, False, 1000, as_json, prefix="quickstart")
     if as_json:
         return emit_json(summary)
-    console.print(results_table(summary, "Taxi-v4: random vs trained vs optimum"))
+    console.print(results_table(summary, config.env))
     print_timing(summary)
-    console.print(f"Saved to [bold]{summary['run_dir']}[/]\n\nTry next:\n"
-                  f"  qlearn watch {summary['run_dir']}          play the learned policy\n"
-                  f"  qlearn train Taxi-v4 --algo sarsa --seeds 8   another rule, more seeds\n"
-                  f"  qlearn train FrozenLake-v1 --episodes 20000 --gamma 0.99\n"
-                  f"  qlearn optimal FrozenLake8x8-v1          the true optimum by value iteration\n"
-                  f"  qlearn train CartPole-v1 --algo dqn      a DQN, 4 seeds at once, until solved")
+    console.print(f"Saved to [bold]{summary['run_dir']}[/]", highlight=False)
+    console.print(try_next([
+        (f"qlearn watch {summary['run_dir']}", "play the learned policy"),
+        ("qlearn train Taxi-v4 --algo sarsa --seeds 8", "another rule, more seeds"),
+        ("qlearn train FrozenLake-v1 --episodes 20000 --gamma 0.99", "a slippery lake"),
+        ("qlearn optimal FrozenLake8x8-v1", "the true optimum by value iteration"),
+        ("qlearn train CartPole-v1 --algo dqn", "a DQN, 4 seeds at once, until solved"),
+    ], console.width), highlight=False, markup=False, soft_wrap=True)
+
+
+def try_next(suggestions: list[tuple[str, str]], width: int) -> str:
+    """"Try next:" and each (command, what it does) on one line, the phrases in one column, when
+    they all fit in `width`; else every phrase on a line of its own below its command. A command
+    or a phrase is never broken across lines."""
+    column = 2 + max(len(command) for command, _ in suggestions) + 3
+    one_line = column + max(len(what) for _, what in suggestions) <= width
+    lines = ["", "Try next:"]
+    for command, what in suggestions:
+        lines += [f"  {command}".ljust(column) + what] if one_line else [f"  {command}", f"      {what}"]
+    return "\n".join(lines)
