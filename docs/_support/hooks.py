@@ -5,6 +5,7 @@
   pages can name the same run folder only if the later one means to reuse it.
 - `qlearn` on a page is this checkout's command: the folder of the Python running MkDocs goes first
   on PATH and this checkout's `src/` first on PYTHONPATH (and on sys.path, for the Python blocks).
+- `{{book:CHAPTER:NAME}}` is the value the book prints, from `qlearn.book` (`book_macros.py`).
 - Figures: a block saves a PNG in the scratch folder and `figures.show(...)` copies it into the
   built page's own folder of the site (never into the repository; see `figures.py`).
 """
@@ -51,11 +52,12 @@ def on_pre_build(config, **kwargs):
 
 
 def on_page_markdown(markdown, page, config, files, **kwargs):
+    import book_macros
     import figures
 
     figures.set_page(Path(config["site_dir"]), page.file.dest_path)
     _state["page_started"] = time.perf_counter()
-    return markdown
+    return book_macros.render(markdown)
 
 
 def on_page_content(html, page, config, files, **kwargs):

@@ -1,8 +1,12 @@
-"""Named starting points for deep agents: the book's chapter 6 DQNs and tuned classic-control DQNs.
+"""Named starting points: the book's settings per chapter (read from `qlearn.book`), and tuned DQNs.
 
-A preset is a set of `TrainConfig` fields and `DQNConfig` fields; `apply_preset` lays it under
-whatever the user set explicitly. `qlearn train CartPole-v1 --algo dqn` with no other option uses
-the env's tuned preset (`DEFAULT_PRESETS`).
+A preset says which algos it is for and holds `TrainConfig` fields (`train`) and, for a deep agent,
+`DQNConfig` fields (`dqn`); `apply_preset` lays it under whatever the user set explicitly and
+refuses an algo it is not for. A book preset takes every value the book prints from the table in
+`qlearn.book`; where the book prints none, the preset's `ours` names the field and why qlearn's
+choice fills it. `qlearn train CartPole-v1 --algo dqn` with no other option uses the env's tuned
+preset (`DEFAULT_PRESETS`). Presets never set env options: the book's loops have no time limit,
+which on Taxi is `--env-arg max_episode_steps=none`.
 """
 
 from __future__ import annotations
@@ -10,28 +14,71 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from qlearn import book
+from qlearn.agents.algos import TABULAR_RULES
 from qlearn.errors import QlearnError
 
-# The book's chapter 6 agent (Keras): two hidden layers of 24, Adam 1e-3, MSE, gamma 0.95, epsilon
-# 1.0 decaying by 0.995 per episode to 0.01, learning from every transition as it comes.
-# 1,000 episodes (was 300): 0.995 per episode takes ~920 episodes to reach the 0.01 floor, so 300
-# episodes ended every run with epsilon still 0.22, before the climb. Measured on CartPole-v1, 4
-# seeds: with replay, 300 episodes gave online returns of ~190 at best and falling (best greedy
-# 310, 1 seed of 4 solved); 1,000 solved all 4 (best greedy 500, the slowest after 147k steps).
-# Without replay, 300 gave best greedy 68; 1,000 gave 469 (3 of 4 solved).
-_BOOK_CH6 = {
-    "train": {"gamma": 0.95, "epsilon": 1.0, "epsilon_decay": 0.995, "epsilon_min": 0.01, "episodes": 1000,
-              "steps": None},
-    "dqn": {"hidden": (24, 24), "learning_rate": 1e-3, "loss": "mse", "max_grad_norm": None, "replay": False,
-            "learning_starts": 0, "train_frequency": 1, "gradient_steps": 1, "target_update": 0},
+
+def _from_book(chapter: int, *names: str, **renamed: str) -> dict[str, Any]:
+    """{field: the book's value} for `names` of `chapter` (fields named as the table names them),
+    and for `renamed` field=table-name pairs."""
+    pairs = {**{name: name for name in names}, **renamed}
+    return {field: book.value(chapter, name) for field, name in pairs.items()}
+
+
+# Chapter 3: the random agent, 10,000 episodes.
+_BOOK_CH3 = {"algos": ("random",), "train": _from_book(3, "episodes"), "ours": {}}
+
+# Chapter 4: Q-learning (here any tabular rule) as printed for its 10,000-episode run.
+_BOOK_CH4 = {
+    "algos": TABULAR_RULES,
+    "train": {**_from_book(4, "gamma", "alpha", "epsilon", "episodes", "initial_q"), "epsilon_decay": None},
+    "ours": {},
 }
 
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+# Chapter 5: the Q-network on one-hot states: one linear layer, SGD on a sum of squares.
+_BOOK_CH5 = {
+    "algos": ("q-network",),
+    "train": {**_from_book(5, "gamma", "epsilon", "epsilon_decay", "episodes"), "epsilon_min": 0.0, "steps": None},
+    "dqn": {**_from_book(5, "linear", "loss", "optimizer", "learning_rate"), "max_grad_norm": None, "replay": False,
+            "learning_starts": 0, "train_frequency": 1, "gradient_steps": 1, "target_update": 0},
+    "ours": {"epsilon_min": "the book prints no floor for its 0.99 decay: none (0)"},
+}
+
+# Chapter 6: the Keras DQN, fitted on each transition as it comes, with the printed update
+# alpha * (r + gamma * max Q(s')) (`target_scale`) and -1 on the failing step (`terminal_reward`).
+# Measured on CartPole-v1 (docs/tutorials/dqn.md): the quirk's effective discount of 0.1 looks
+# about two steps ahead, so scores stay in the tens, as the book's printed runs do.
+_BOOK_CH6 = {
+    "algos": ("dqn",),
+    "train": {**_from_book(6, "gamma", "epsilon", "epsilon_decay"), "epsilon_min": 0.0, "episodes": 1000,
+              "steps": None},
+    "dqn": {**_from_book(6, "hidden", "loss", "optimizer", "target_update", "terminal_reward",
+                         target_scale="alpha"),
+            "learning_rate": 1e-3, "max_grad_norm": None, "replay": False, "learning_starts": 0,
+            "train_frequency": 1, "gradient_steps": 1},
+    "ours": {"learning_rate": "Adam's rate is a variable whose value the book does not print: Keras's default, 1e-3",
+             "episodes": "the book prints no budget: 1,000 episodes, by when epsilon x0.99 per episode is 4e-5",
+             "epsilon_min": "the book prints no floor for its 0.99 decay: none (0)",
+             "max_grad_norm": "Keras clips no gradient unless told: none"},
+}
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "book-ch3": _BOOK_CH3,
+    "book-ch4": _BOOK_CH4,
+    # ... and the chapter's decay: epsilon x0.99 once per episode, no floor.
+    "book-ch4-decay": {**_BOOK_CH4, "train": {**_BOOK_CH4["train"],
+                                              **_from_book(4, "epsilon_decay", "epsilon_min")}},
+    "book-ch5": _BOOK_CH5,
     "book-ch6": _BOOK_CH6,
-    # ... and with the experience replay the chapter adds next: a 2,000-transition memory, batches of 32.
+    # ... and with the experience replay the chapter adds next, whose sizes the book does not print.
     "book-ch6-replay": {
-        "train": _BOOK_CH6["train"],
+        **_BOOK_CH6,
         "dqn": {**_BOOK_CH6["dqn"], "replay": True, "buffer_size": 2000, "batch_size": 32, "learning_starts": 32},
+        "ours": {**_BOOK_CH6["ours"],
+                 "buffer_size": "the book's deque has no printed length: 2,000 transitions",
+                 "batch_size": "the book's batch_size is not printed: 32, Keras's default batch",
+                 "learning_starts": "learning waits until one batch is in the memory: 32"},
     },
     # Tuned on this 2-core CPU: 5 seeds x 5 root seeds, all 25 solved (fresh greedy mean >= 475 on
     # 100 episodes), first solved between 10k and 56k env steps, 13-16 s of `train` per 5 seeds.
@@ -42,6 +89,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # and its schedule on 64-64 solved 3 of 5. Greedy evaluations every 2,500 steps keep each
     # seed's best parameters, since DQN on CartPole often falls apart again after solving.
     "cartpole": {
+        "algos": ("dqn",),
         "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.04, "steps": 100_000, "episodes": 100_000,
                   "eval_every": 2500},
         "dqn": {"hidden": (64, 64), "learning_rate": 2e-3, "batch_size": 64, "buffer_size": 50_000,
@@ -49,6 +97,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                 "exploration_fraction": 0.16, "double": True, "n_step": 3},
     },
     "mountaincar": {
+        "algos": ("dqn",),
         "train": {"gamma": 0.98, "epsilon": 1.0, "epsilon_min": 0.07, "steps": 120_000, "episodes": 120_000,
                   "eval_every": 10_000},
         "dqn": {"hidden": (256, 256), "learning_rate": 4e-3, "batch_size": 128, "buffer_size": 10_000,
@@ -56,6 +105,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                 "exploration_fraction": 0.2},
     },
     "acrobot": {
+        "algos": ("dqn",),
         "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.1, "steps": 100_000, "episodes": 100_000,
                   "eval_every": 10_000},
         "dqn": {"hidden": (256, 256), "learning_rate": 6.3e-4, "batch_size": 128, "buffer_size": 50_000,
@@ -72,18 +122,32 @@ def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
 
 
+def preset_algos(name: str) -> tuple[str, ...]:
+    """The algos preset `name` is for."""
+    return _preset(name)["algos"]
+
+
+def _preset(name: str) -> dict[str, Any]:
+    if name not in PRESETS:
+        raise QlearnError(f"Unknown preset {name!r}; choose one of {', '.join(PRESETS)}.")
+    return PRESETS[name]
+
+
 def apply_preset(config, name: str, explicit: set[str] = frozenset()):
     """`config` with preset `name`'s fields, except the fields named in `explicit` (the user's).
 
     Args:
-        config: a `TrainConfig`.
+        config: a `TrainConfig` whose algo is one the preset is for (else a QlearnError).
         name: a key of PRESETS.
         explicit: TrainConfig or DQNConfig field names the user set, which the preset leaves alone.
     """
-    if name not in PRESETS:
-        raise QlearnError(f"Unknown preset {name!r}; choose one of {', '.join(PRESETS)}.")
-    preset = PRESETS[name]
+    preset = _preset(name)
+    if config.algo not in preset["algos"]:
+        raise QlearnError(f"Preset {name!r} is for {' / '.join(preset['algos'])}, not {config.algo}; "
+                          f"use --algo {preset['algos'][0]} with it, or another preset.")
     train_fields = {k: v for k, v in preset["train"].items() if k not in explicit}
+    if "dqn" not in preset:
+        return dataclasses.replace(config, **train_fields, preset=name)
     dqn_fields = {k: v for k, v in preset["dqn"].items() if k not in explicit}
     dqn = dataclasses.replace(config.dqn_config(), **dqn_fields)
     return dataclasses.replace(config, **train_fields, dqn=dqn, preset=name)

@@ -259,6 +259,8 @@ class DQNAgent:
         neither stored nor counted.
         """
         live = t.mask > 0
+        if self.config.terminal_reward is not None:
+            t = t.replace(reward=jnp.where(t.terminated, jnp.float32(self.config.terminal_reward), t.reward))
         if self.config.replay:
             state = state.replace(buffer=replay_lib.replay_add(
                 state.buffer, t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, live=live[0]))
@@ -295,7 +297,8 @@ class DQNAgent:
             q = self.q_values(params, batch.obs)
             q_next_target = self.q_values(target_params, batch.next_obs)
             q_next_online = self.q_values(params, batch.next_obs) if self.config.double else None
-            target = td.dqn_target(batch.reward, batch.discount, q_next_target, q_next_online, self.config.double)
+            target = td.dqn_target(batch.reward, batch.discount, q_next_target, q_next_online, self.config.double,
+                                   batch.terminated, self.config.target_scale)
             return td.td_loss(q, batch.action, target, weights, self.config.loss)
 
         (loss, td_error), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)

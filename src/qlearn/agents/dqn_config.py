@@ -12,7 +12,7 @@ from typing import Any
 
 from qlearn.errors import QlearnError
 
-LOSSES = ("huber", "mse")
+LOSSES = ("huber", "mse", "sum-squares")
 OPTIMIZERS = ("adam", "sgd")
 # The DQNConfig fields a grid sweeps as array axes: the learning rate, tau, target_update and
 # n_step live in each lane's state (`qlearn.agents.dqn.DQNNumbers`), exploration_fraction in its
@@ -33,7 +33,8 @@ class DQNConfig:
         learning_rate: the optimiser's step size (> 0).
         optimizer: "adam" or "sgd".
         max_grad_norm: clip gradients to this global norm; None: no clipping.
-        loss: "huber" (smooth L1, delta 1) or "mse".
+        loss: "huber" (smooth L1, delta 1), "mse" (half the mean squared TD error) or
+            "sum-squares" (the sum of squared TD errors, no 1/2: the book's chapter 5 loss).
         replay: learn from a replay buffer; False learns from the latest transitions only.
         buffer_size: transitions the replay buffer holds (all envs together).
         batch_size: transitions per gradient step (with replay).
@@ -53,6 +54,13 @@ class DQNConfig:
         num_envs: parallel envs per lane, stepped together.
         exploration_fraction: share of the step budget over which epsilon falls linearly from
             `epsilon` to `epsilon_min` (with an episode budget, `epsilon_decay` per episode applies).
+        target_scale: multiplies the whole TD target of a step that did not terminate,
+            target_scale * (r + gamma * max Q(s')); 1 is DQN's own target. The book's chapter 6
+            code scales by its alpha (0.1), a quirk the `book-ch6` presets reproduce (one-step
+            targets only).
+        terminal_reward: the reward the agent learns from on a step that terminates (the env's
+            own reward still counts in the episode's return); None: the env's. The book's chapter
+            6 learns -1 where the pole falls (`reward = reward if not done else -reward`).
     """
 
     hidden: tuple[int, ...] = (64, 64)
@@ -77,6 +85,8 @@ class DQNConfig:
     per_beta: float = 0.4
     num_envs: int = 1
     exploration_fraction: float = 0.1
+    target_scale: float = 1.0
+    terminal_reward: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -93,7 +103,9 @@ class DQNConfig:
 
 
 def q_network_config(learning_rate: float = 0.1) -> DQNConfig:
-    """The book's chapter 5 Q-network: linear on one-hot states, no replay or target, plain SGD."""
+    """The book's chapter 5 Q-network shape: linear on one-hot states, no replay or target, plain
+    SGD, on half the squared TD error, so that one step is chapter 4's tabular update with alpha =
+    learning rate (the book's own loss, a sum of squares without the 1/2, is `--preset book-ch5`)."""
     return DQNConfig(linear=True, learning_rate=learning_rate, optimizer="sgd", max_grad_norm=None, loss="mse",
                      replay=False, learning_starts=0, train_frequency=1, gradient_steps=1, target_update=0)
 
@@ -111,9 +123,14 @@ def validate_dqn(config: DQNConfig) -> None:
     if config.max_grad_norm is not None and not config.max_grad_norm > 0:
         raise QlearnError(f"max_grad_norm must be > 0 (or None for no clipping), got {config.max_grad_norm!r}.")
     if config.loss not in LOSSES:
-        raise QlearnError(f"Unknown loss {config.loss!r}; choose huber or mse.")
+        raise QlearnError(f"Unknown loss {config.loss!r}; choose huber, mse or sum-squares.")
     if config.optimizer not in OPTIMIZERS:
         raise QlearnError(f"Unknown optimizer {config.optimizer!r}; choose adam or sgd.")
+    if not 0.0 < config.target_scale <= 1.0:
+        raise QlearnError(f"target_scale must be in (0, 1], got {config.target_scale!r}; 1 is DQN's own target.")
+    if config.target_scale != 1.0 and config.n_step > 1:
+        raise QlearnError(f"target_scale {config.target_scale!r} scales one-step targets (the book's chapter 6 "
+                          f"update); use --n-step 1 with it, or target_scale 1.")
     if not 0.0 < config.tau <= 1.0:
         raise QlearnError(f"tau must be in (0, 1], got {config.tau!r}; 1 copies the online network.")
     if not 0.0 <= config.exploration_fraction <= 1.0:

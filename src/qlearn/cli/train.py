@@ -80,8 +80,9 @@ def run_parameters() -> list[inspect.Parameter]:
                                            "a Q-table fits.", rich_help_panel=WRAPPERS_PANEL), Optional[str]),
         _option("discrete_actions", typer.Option(None, help="Evenly spaced levels of a continuous action "
                                                  "(e.g. 5 for Pendulum).", rich_help_panel=WRAPPERS_PANEL), Optional[int]),
-        _option("preset", typer.Option(None, help="book-ch6, book-ch6-replay, cartpole, mountaincar, acrobot "
-                                       "(default for dqn: the env's tuned preset).", rich_help_panel=PANEL), Optional[str]),
+        _option("preset", typer.Option(None, help=f"{', '.join(_api.presets().preset_names())}: the book's "
+                                       "settings per chapter, or a tuned DQN (default for dqn: the env's tuned "
+                                       "preset).", rich_help_panel=PANEL), Optional[str]),
     ]
 
 
@@ -136,14 +137,17 @@ def config_from_flags(env: str, shared: list[ConfigOption], deep: list[ConfigOpt
     _api.check_settings(given)
     _api.check_env_id(env)
     is_deep = algo in _api.DEEP_ALGOS
-    if not is_deep and (given_deep or values["preset"] is not None):
-        named = [o.flag for o in deep if o.field in given_deep] + (["--preset"] if values["preset"] else [])
+    if not is_deep and given_deep:
+        named = [o.flag for o in deep if o.field in given_deep]
         raise QlearnError(f"{', '.join(named)} apply to deep agents; add --algo dqn (or q-network), or drop them.")
     wrappers = wrappers_from_flags(values["discretize"], values["discrete_actions"])
     config_class = _api.train_config_class()
     config = config_class(env=env, env_kwargs=parse_env_args(env, values["env_arg"]), wrappers=wrappers, **given)
     if not is_deep:
-        return dataclasses.replace(config, **{**TABULAR_DEFAULTS, **given})
+        config = dataclasses.replace(config, **{**TABULAR_DEFAULTS, **given})
+        if values["preset"] is None:
+            return config
+        return _api.presets().apply_preset(config, values["preset"], explicit=set(given))
     dqn_fields = {f.name for f in dataclasses.fields(_api.dqn_config_class())}
     train_given = {**given, **{k: v for k, v in given_deep.items() if k not in dqn_fields}}
     dqn_given = {k: v for k, v in given_deep.items() if k in dqn_fields}

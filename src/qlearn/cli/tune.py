@@ -75,6 +75,16 @@ def deep_settings(env: str, algo: str, given: dict[str, Any], given_deep: dict[s
     return {k: v for k, v in settings.items() if k not in searched}
 
 
+def preset_settings(env: str, algo: str, preset: Optional[str], left_alone: set[str]) -> dict[str, Any]:
+    """The TrainConfig fields a tabular preset fills (none without one), less `left_alone` (the
+    flags given and the fields searched)."""
+    if preset is None:
+        return {}
+    presets = _api.presets()
+    config = presets.apply_preset(_api.train_config_class()(env=env, algo=algo), preset, explicit=left_alone)
+    return {name: getattr(config, name) for name in presets.PRESETS[preset]["train"] if name not in left_alone}
+
+
 def search_parameters() -> list[inspect.Parameter]:
     """The options of the search itself (not config fields)."""
     def option(name, annotation, default):
@@ -100,8 +110,8 @@ def search_parameters() -> list[inspect.Parameter]:
         option("overwrite", bool, typer.Option(False, help="Reuse a non-empty --out folder.")),
         option("track", Optional[str], typer.Option(None, help="Log to 'tensorboard' or 'mlflow' "
                                                               "(pip install 'qlearn\\[track]').")),
-        option("preset", Optional[str], typer.Option(None, help="A deep agent's preset, as for train (default for "
-                                                               "dqn: the env's tuned preset).", rich_help_panel=PANEL)),
+        option("preset", Optional[str], typer.Option(None, help="A preset, as for train (default for dqn: the env's "
+                                                               "tuned preset).", rich_help_panel=PANEL)),
         option("as_json", bool, typer.Option(False, "--json", help=JSON_HELP)),
     ]
 
@@ -140,11 +150,11 @@ def tune_job(env: str, grid: list[str], fixed: list[ConfigOption], deep: list[Co
     space = tuning.parse_grid(grid)
     if algo in _api.DEEP_ALGOS:
         settings = deep_settings(env, algo, given, given_deep, values["preset"], set(space))
-    elif given_deep or values["preset"] is not None:
-        named = [o.flag for o in deep if o.field in given_deep] + (["--preset"] if values["preset"] else [])
+    elif given_deep:
+        named = [o.flag for o in deep if o.field in given_deep]
         raise QlearnError(f"{', '.join(named)} apply to deep agents; add --algo dqn (or q-network), or drop them.")
     else:
-        settings = {**TUNE_DEFAULTS, **given}
+        settings = {**TUNE_DEFAULTS, **preset_settings(env, algo, values["preset"], set(given) | set(space)), **given}
     try:
         result = tuning.tune(env, algo, space, metric=values["metric"], search=values["search"],
                              n_trials=values["trials"], backend=values["backend"], out=values["out"],
