@@ -7,12 +7,15 @@ precision. A DQN (an MLP with Adam) only approximates, so it is held to a small 
 far below what a wrong target would give (a terminal bootstrapped, a truncation not bootstrapped).
 """
 
+import dataclasses
+
 import flax.linen as nn
 import jax
 import numpy as np
 import pytest
 
 from qlearn.agents.dqn import DQNConfig
+from qlearn.agents.dqn_config import q_network_config
 from qlearn.errors import QlearnError
 from qlearn.training import BLOCK_STEPS, train
 
@@ -128,3 +131,20 @@ def test_a_flax_module_of_ones_own_replaces_the_mlp(tmp_path):
         runs.load(tmp_path, network=TwoHeads(n_actions=2))
     loaded = runs.load(tmp_path, network=TwoHeads(n_actions=4), params="final")
     np.testing.assert_allclose(loaded.qtable, q_tables(result), rtol=1e-6)
+
+
+def test_the_books_sum_of_squares_steps_twice_as_far_as_half_the_squared_error():
+    # no 1/2: each SGD step moves Q by 2 * lr of the TD error, so Q_n = 1 - (1 - 2 * lr)^n
+    result = train(env=ONE_STEP, algo="q-network", episodes=5, seeds=2, gamma=0.9, epsilon=0.1,
+                   dqn=dataclasses.replace(q_network_config(), loss="sum-squares"), chunk_steps=BLOCK_STEPS)
+    np.testing.assert_allclose(q_tables(result)[:, 0, 0], 1 - 0.8**5, rtol=1e-5)  # mse: 1 - 0.9^5
+
+
+def test_the_books_chapter_6_update_learns_its_scaled_values_and_keeps_the_envs_returns():
+    # The chain with the book's update: s1's terminal reward is learned as -1, and s0's target is
+    # 0.1 * (0 + 0.9 * -1) = -0.09; the episodes still return the env's 1.
+    result = train(env=CHAIN, algo="dqn", steps=3000, episodes=3000, seeds=2, gamma=0.9, epsilon=0.5,
+                   dqn=small_dqn(target_scale=0.1, terminal_reward=-1.0), chunk_steps=BLOCK_STEPS)
+    np.testing.assert_allclose(q_tables(result)[:, :, 0], [[-0.09, -1.0]] * 2, atol=0.05)
+    assert (result.metrics_frame()["return"] == 1.0).all()
+

@@ -168,3 +168,33 @@ def test_hard_update_selects_under_jit():
     np.testing.assert_array_equal(copied["b"]["bias"], 8.0)
     np.testing.assert_array_equal(kept["w"], [0.0, 10.0])
     np.testing.assert_array_equal(kept["b"]["bias"], 4.0)
+
+
+# -- the book's loss and update ------------------------------------------------------------------
+def test_sum_squares_is_the_books_loss_and_its_gradient_is_twice_the_td_error():
+    """tf.reduce_sum(tf.square(next_Q - Q)): no 1/2, no mean. On a one-hot linear Q-network
+    Q(s, .) = W[s], the gradient by W[s, a] is -2 * (target - W[s, a]), summed over the batch."""
+    w = jnp.array([[1.0, 2.0], [3.0, 4.0], [0.5, -1.0]])
+    states, actions, targets = jnp.array([0, 2, 0]), jnp.array([1, 0, 1]), jnp.array([5.0, 1.5, 0.0])
+
+    def loss(w, kind):
+        return td_loss(w[states], actions, targets, kind=kind)[0]
+
+    # td errors: 5 - 2 = 3, 1.5 - 0.5 = 1, 0 - 2 = -2; sum of squares 9 + 1 + 4 = 14
+    assert float(loss(w, "sum-squares")) == 14.0
+    expected = np.zeros((3, 2))
+    expected[0, 1] = -2 * 3 + -2 * -2   # two samples of (0, 1): -2 * td each, summed
+    expected[2, 0] = -2 * 1
+    np.testing.assert_array_equal(jax.grad(loss)(w, "sum-squares"), expected)
+    # mse is half the mean: its gradient is the sum-squares one over 2 * B
+    np.testing.assert_allclose(jax.grad(loss)(w, "mse"), expected / 6, rtol=1e-6)
+
+
+def test_a_scaled_target_is_the_books_chapter_6_update():
+    """q_update = alpha * (reward + gamma * max Q(s')) unless done, else reward."""
+    discount, terminated = jnp.array([0.5, 0.0]), jnp.array([False, True])
+    # sample 0: 0.1 * (1 + 0.5 * 5) = 0.35; sample 1 terminated: its reward, 2, unscaled
+    scaled = dqn_target(REWARD, discount, Q_NEXT_TARGET, terminated=terminated, scale=0.1)
+    np.testing.assert_allclose(scaled, [0.35, 2.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="needs terminated"):
+        dqn_target(REWARD, discount, Q_NEXT_TARGET, scale=0.1)

@@ -108,12 +108,23 @@ def test_old_spellings_grids_and_wrappers(captured):
 def test_a_preset_fills_only_what_the_flags_leave_out(captured):
     config = train_config(captured, "CartPole-v1", "--algo", "dqn")  # the env's tuned preset
     assert config.preset == "cartpole" and config.dqn.n_step == 3 and config.eval_every == 2500
-    config = train_config(captured, "CartPole-v1", "--algo", "dqn", "--preset", "book-ch6", "--epsilon-decay", "0.99",
+    config = train_config(captured, "CartPole-v1", "--algo", "dqn", "--preset", "book-ch6", "--epsilon-decay", "0.9",
                           "--episodes", "50", "--hidden", "8")
-    assert config.preset == "book-ch6" and config.epsilon_decay == 0.99 and config.episodes == 50
-    assert config.dqn.hidden == (8,) and config.dqn.loss == "mse" and config.gamma == 0.95
+    assert config.preset == "book-ch6" and config.epsilon_decay == 0.9 and config.episodes == 50
+    assert config.dqn.hidden == (8,) and config.dqn.loss == "mse" and config.gamma == 1.0
     config = train_config(captured, "CartPole-v1", "--algo", "dqn", "--learning-rate", "0.01")  # no preset
     assert config.preset is None and config.gamma == 0.99 and config.steps == 100_000
+
+
+def test_a_book_preset_works_with_every_algo_it_names_and_refuses_others_in_one_sentence(captured):
+    config = train_config(captured, "Taxi-v4", "--preset", "book-ch4", "--algo", "sarsa", "--episodes", "300")
+    assert (config.algo, config.preset, config.gamma, config.alpha, config.epsilon) == ("sarsa", "book-ch4", 0.1, 0.1, 0.1)
+    assert config.episodes == 300 and config.dqn is None
+    config = train_config(captured, "Taxi-v4", "--preset", "book-ch5", "--algo", "q-network")
+    assert (config.gamma, config.epsilon, config.episodes, config.dqn.loss) == (0.7, 0.2, 2000, "sum-squares")
+    refused = runner.invoke(app, ["train", "Taxi-v4", "--preset", "book-ch6", "--algo", "sarsa"])
+    assert refused.exit_code == 2 and "Traceback" not in refused.output
+    assert "Preset 'book-ch6' is for dqn, not sarsa; use --algo dqn with it, or another preset." in refused.output
 
 
 def test_help_keeps_the_panels_and_shows_defaults_in_parentheses():
