@@ -70,6 +70,7 @@ nav:
       - "6 · DQN on CartPole": tutorials/dqn.md
       - "7 · Bandits: which ad to show": tutorials/bandits.md
       - "8 · More environments, A/B versus bandit": tutorials/more-envs.md
+      - "Reproduce the book's numbers": tutorials/reproduce.md
   - How-to guides:
       - how-to/index.md
       - Tune hyperparameters: how-to/tune.md

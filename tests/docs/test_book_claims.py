@@ -92,7 +92,8 @@ def numbers_by_setting(sentence: str) -> list[tuple[float, str]]:
     words = [(m.start(), m.end(), m[1].lower()) for m in SETTING.finditer(sentence)]
     found = []
     for m in NUMBER.finditer(sentence):
-        if re.search(r"chapters?\s*$", sentence[:m.start()], re.IGNORECASE):
+        # a chapter's number: "chapter 4", or code that reads the table, book.value(4, "gamma")
+        if re.search(r"(?:chapters?\s*|book\.(?:value|row)\()$", sentence[:m.start()], re.IGNORECASE):
             continue
         if OURS_BEFORE.search(sentence[:m.start()]):
             continue
