@@ -5,8 +5,9 @@ every step the update
 
     Q(s, a) <- (1 - alpha) Q(s, a) + alpha (r + gamma max_a' Q(s', a'))
 
-with alpha 0.1, gamma 0.9 and epsilon 0.1, plus a variant whose epsilon starts at 1 and decays
-every episode. qlearn trains several seeds at once in one compiled program; for each seed this
+here with alpha 0.1, gamma 0.9 and epsilon 0.1, plus a variant whose epsilon starts at 1 and decays
+every episode (the book's own gamma is 0.1, its decay 0.99 from epsilon 0.1: presets book-ch4 and
+book-ch4-decay, run in docs/tutorials/reproduce.md). qlearn trains several seeds at once in one compiled program; for each seed this
 prints the mean online return of the last 100 training episodes (exploration included), and the
 exact expected return of the learned greedy policy (`mdp.evaluate_policy` on Taxi's transition
 table under the 200-step limit), beside the optimum (`mdp.optimal`, 7.93) and the random

@@ -8,7 +8,9 @@ network (qlearn's algo "q-network", `qlearn.agents.dqn.q_network_config`):
     loss = 1/2 (r + gamma max_a' Q(s', a') - Q(s, a))^2,   W <- W - learning_rate * grad
 
 (the target is held fixed; it bootstraps from nothing once the episode terminated). On one-hot
-inputs this is exactly chapter 4's tabular Q-learning update with alpha = learning_rate.
+inputs this is exactly chapter 4's tabular Q-learning update with alpha = learning_rate. The
+book's own loss is the sum of squares without the 1/2 (`loss="sum-squares"`, preset book-ch5),
+whose steps are twice as long.
 
 qlearn trains several seeds at once in one compiled program. For each env this prints the online
 return per stretch of training (mean over seeds, exploration included), then the greedy policy's
@@ -43,7 +45,8 @@ from qlearn.analysis import plots, stats
 from qlearn.training import TrainConfig, train
 
 WINDOW = 100
-# (env, gamma, the book's other numbers): Taxi is the chapter's, FrozenLake the classic Q-network one.
+# (env, settings, learning rate): qlearn's numbers, not the book's (preset book-ch5 holds those); Taxi
+# is the chapter's env, FrozenLake the classic Q-network one.
 PARTS = (
     ("Taxi-v4", dict(gamma=0.9, epsilon=0.1), 0.1),
     ("FrozenLake-v1", dict(gamma=0.99, epsilon=0.1), 0.1),

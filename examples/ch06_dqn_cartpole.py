@@ -1,29 +1,28 @@
-"""Chapter 6: a deep Q-network balances the cart-pole, first without and then with experience replay.
+"""Chapter 6: a deep Q-network on the cart-pole, first without and then with experience replay.
 
-The book's agent (Keras in the book, Flax here): observations [4] go through two hidden layers of
-24 ReLU units to one Q-value per action [2]; Adam with learning rate 1e-3 on the mean squared TD
-error; gamma 0.95; epsilon starts at 1.0 and is multiplied by 0.995 after every episode down to
-0.01. There is no target network: targets bootstrap from the network being trained.
+The book's agent (Keras in the book, Flax here), as the `book-ch6` presets read it from
+`qlearn.book`: observations [4] go through two hidden layers of 24 ReLU units to one Q-value per
+action [2]; Adam on the mean squared TD error (the book does not print Adam's rate: 1e-3 is
+qlearn's choice); gamma 1; epsilon starts at 1 and is multiplied by 0.99 after every episode. There
+is no target network: targets bootstrap from the network being trained. The update is the one the
+book prints, `alpha * (reward + gamma * max Q(s'))` with alpha 0.1 (the reward alone, learned as
+-1, where the pole falls), so the values are discounted by 0.1 a step and the agent looks about two
+steps ahead (docs/tutorials/dqn.md says why qlearn's own DQN differs).
 
 - Without replay (preset "book-ch6") the network takes one gradient step on each transition as it
-  comes. Consecutive transitions are strongly correlated and each is seen once, so it learns slowly
-  and unsteadily.
+  comes. Consecutive transitions are strongly correlated and each is seen once.
 - With replay (preset "book-ch6-replay") every transition goes into a memory of the last 2,000, and
-  every step trains on a random batch of 32 from it: decorrelated, reused data. The score per
-  episode climbs toward CartPole-v1's maximum of 500.
+  every step trains on a random batch of 32 from it (sizes the book does not print: qlearn's).
 
 qlearn trains several seeds of each in one compiled program. This prints the online score per
-stretch of episodes (mean over seeds; exploration included: epsilon is 0.08 at episode 500 and
-0.01 from episode ~920), then the greedy evaluation of each seed. While training, qlearn checks
-every seed's greedy policy on 100 episodes after each chunk of env steps and keeps its best
-parameters; `qlearn.evaluate` plays those on 100 fresh episodes. "Solved" is Gymnasium's mean
-return >= 475 over 100 episodes; once every seed of a variant has been solved at a check, that
-variant stops training. Both variants' scores per episode (mean over seeds, 20-episode moving
-average, 95% bootstrap band) are saved as one plot (`--plot FILE`, default ch06_dqn_cartpole.png).
-
-The presets train 1,000 episodes (see `qlearn.presets`: with 300, epsilon was still 0.22 at the
-end). Measured with 4 seeds: with replay the online score climbs from ~20 to ~250 and every seed's
-best greedy policy scores 500; without replay it climbs more slowly (to ~150) and less surely.
+stretch of episodes (mean over seeds; exploration included), then the greedy evaluation of each
+seed. While training, qlearn checks every seed's greedy policy on 100 episodes after each chunk of
+env steps and keeps its best parameters; `qlearn.evaluate` plays those on 100 fresh episodes.
+"Solved" is Gymnasium's mean return >= 475 over 100 episodes; once every seed of a variant has
+been solved at a check, that variant stops training. Both variants' scores per episode (mean over
+seeds, 20-episode moving average, 95% bootstrap band) are saved as one plot (`--plot FILE`,
+default ch06_dqn_cartpole.png). The presets train 1,000 episodes (the book prints no budget).
+The tuned `cartpole` preset (examples/dqn_variants_cartpole.py) is qlearn's own DQN, which solves it.
 
     python examples/ch06_dqn_cartpole.py [--quick] [--plot FILE]
 """

@@ -4,9 +4,11 @@ The chapter's network, written in Keras exactly as the book does,
 
     Dense(24, relu) -> Dense(24, relu) -> Dense(2, linear)      # 4 observations in, Q of 2 actions
 
-learns with Adam (1e-3) on the MSE of the TD error, gamma 0.95, epsilon from 1.0 decaying by 0.995
-per episode to 0.01, and the experience replay the chapter adds: a 2,000-transition memory
-sampled in batches of 32 (qlearn's "book-ch6-replay" preset). qlearn runs the Keras model on its
+learns as qlearn's "book-ch6-replay" preset has it (read from `qlearn.book`): Adam on the MSE of
+the TD error, gamma 1, epsilon from 1 decaying by 0.99 per episode, the book's update (the target
+scaled by its alpha 0.1, -1 learned where the pole falls) and the experience replay the chapter
+adds, with sizes the book does not print (qlearn's: a 2,000-transition memory sampled in batches
+of 32, Adam at 1e-3). qlearn runs the Keras model on its
 JAX backend (`KerasQNetwork`, `pip install 'qlearn[keras]'`) inside the same jitted, vmapped
 program as its own networks, so every seed trains at once, each from its own initial weights.
 

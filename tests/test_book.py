@@ -120,3 +120,20 @@ def test_random_agents_exact_taxi_length_without_a_time_limit_is_its_simulated_o
     standard_error = length.std() / np.sqrt(length.size)
     assert abs(length.mean() - exact) < 4 * standard_error
     assert 2100 < exact < 2700  # about 2,479
+
+
+@pytest.mark.slow
+def test_book_ch4_without_a_time_limit_against_the_printed_averages():
+    """Chapter 4's Q-learning as printed, 4 seeds x 10,000 episodes with no time limit. The first 100
+    episodes are the book's several hundred steps (it printed 663.97). Over all 10,000 the book
+    printed 46.0; qlearn's float32 table cannot resolve gamma 0.1's values beyond about eight steps
+    from the drop-off (docs/tutorials/reproduce.md), so its taxis learn, but stay far from that."""
+    config = apply_preset(TrainConfig(env="Taxi-v4", env_kwargs={"max_episode_steps": None}, seeds=4), "book-ch4")
+    frame = qlearn.train(config).metrics_frame()
+    lengths = frame.pivot(index="seed", columns="episode", values="length").to_numpy()
+    assert lengths.shape == (4, 10_000) and frame["terminated"].all()  # every episode ends at a drop-off
+    first_100 = lengths[:, :100].mean(axis=1)
+    assert ((350 < first_100) & (first_100 < 1000)).all(), first_100
+    random_steps = mdp.random_policy_value(qlearn.make("Taxi-v4", max_episode_steps=None)).mean_length
+    assert (lengths.mean(axis=1) < random_steps / 5).all()  # learning: a fifth of the random taxi's ~2,479
+    assert (lengths[:, -1000:].mean(axis=1) < first_100 / 3).all()
