@@ -58,13 +58,15 @@ def test_book_ch6_is_the_printed_dqn_and_names_what_qlearn_chose():
 
 def test_every_book_preset_value_is_the_tables_or_named_as_qlearns():
     """A book preset's fields are the table's values, qlearn's named choices, or the loop's shape."""
-    shape = {"steps", "epsilon_decay", "replay", "learning_starts", "train_frequency", "gradient_steps", "target_update",
-             "max_grad_norm"}
+    shape = {"steps", "epsilon_decay", "replay", "learning_starts", "train_frequency", "gradient_steps",
+             "target_update", "max_grad_norm"}
     for name, preset in PRESETS.items():
         if not name.startswith("book-"):
             continue
         chapter = int(name.split("-")[1][2:])
-        printed = {**book.chapter_settings(chapter), "target_scale": book.value(chapter, "alpha") if chapter == 6 else None}
+        printed = book.chapter_settings(chapter)
+        if chapter == 6:  # the book's alpha scales its target
+            printed["target_scale"] = printed["alpha"]
         for field, value in {**preset["train"], **preset.get("dqn", {})}.items():
             # the loop's shape, and a decay left out (book-ch4 runs before the chapter adds its decay)
             if field in preset["ours"] or field in shape and (field not in printed or value is None):

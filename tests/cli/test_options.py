@@ -118,7 +118,8 @@ def test_a_preset_fills_only_what_the_flags_leave_out(captured):
 
 def test_a_book_preset_works_with_every_algo_it_names_and_refuses_others_in_one_sentence(captured):
     config = train_config(captured, "Taxi-v4", "--preset", "book-ch4", "--algo", "sarsa", "--episodes", "300")
-    assert (config.algo, config.preset, config.gamma, config.alpha, config.epsilon) == ("sarsa", "book-ch4", 0.1, 0.1, 0.1)
+    assert (config.algo, config.preset) == ("sarsa", "book-ch4")
+    assert (config.gamma, config.alpha, config.epsilon) == (0.1, 0.1, 0.1)
     assert config.episodes == 300 and config.dqn is None
     config = train_config(captured, "Taxi-v4", "--preset", "book-ch5", "--algo", "q-network")
     assert (config.gamma, config.epsilon, config.episodes, config.dqn.loss) == (0.7, 0.2, 2000, "sum-squares")
@@ -138,3 +139,22 @@ def test_deep_flags_without_a_deep_algo_are_refused(captured):
     done = runner.invoke(app, ["train", "Taxi-v4", "--per", "--steps", "100"])
     assert done.exit_code == 2 and "--steps, --per apply to deep agents" in done.output
     assert "config" not in captured
+
+
+def test_tune_takes_a_tabular_preset_under_its_flags_and_grid(monkeypatch):
+    seen = {}
+
+    class Tuning:  # records the settings tune would search with, then stops the command
+        parse_grid = staticmethod(lambda grid: {"alpha": [0.1, 0.5]})
+
+        @staticmethod
+        def tune(env, algo, space, **settings):
+            seen.update(settings)
+            raise typer.Exit(0)
+
+    monkeypatch.setattr(_api, "tune_module", lambda: Tuning)
+    runner.invoke(app, ["tune", "Taxi-v4", "--algo", "sarsa", "--preset", "book-ch4", "--grid", "alpha=0.1,0.5",
+                        "--seeds", "2"])
+    # the preset's gamma and epsilon and its 10,000 episodes; alpha is searched, seeds given
+    assert (seen["gamma"], seen["epsilon"], seen["episodes"], seen["seeds"]) == (0.1, 0.1, 10_000, 2)
+    assert "alpha" not in seen

@@ -164,5 +164,6 @@ def test_macros_render_the_tables_values():
 def test_the_table_holds_what_the_issue_quotes():
     assert (book.value(4, "gamma"), book.value(4, "alpha"), book.value(4, "epsilon")) == (0.1, 0.1, 0.1)
     assert (book.value(5, "gamma"), book.value(5, "epsilon"), book.value(5, "episodes")) == (0.7, 0.2, 2000)
-    assert (book.value(6, "gamma"), book.value(6, "epsilon_decay"), book.value(6, "terminal_reward")) == (1.0, 0.99, -1.0)
+    assert (book.value(6, "gamma"), book.value(6, "epsilon_decay")) == (1.0, 0.99)
+    assert book.value(6, "terminal_reward") == -1.0
     assert book.value(3, "average_steps_10000") == 2255.7757 and book.value(4, "average_steps_10000") == 46.0174
