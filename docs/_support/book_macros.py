@@ -14,16 +14,16 @@ MACRO = re.compile(r"\{\{book:(?P<chapter>\d+):(?P<name>\w+)\}\}")
 
 
 def show(value) -> str:
-    """A printed value as prose: 10,000; 0.1; 1 (for 1.0); 24-24 for a tuple; none for None."""
+    """A printed value as prose: 10,000; 0.1; 2255.7757; 1 (for 1.0); 24-24 for a tuple; none for None."""
     if value is None:
         return "none"
     if isinstance(value, tuple):
         return "-".join(show(v) for v in value)
     if isinstance(value, float) and value.is_integer():
         value = int(value)
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if isinstance(value, int) and not isinstance(value, bool):
         return f"{value:,}"
-    return str(value)
+    return str(value)  # a fraction as printed: 2255.7757, 0.99
 
 
 def render(markdown: str) -> str:
