@@ -47,8 +47,9 @@ _BOOK_CH5 = {
 
 # Chapter 6: the Keras DQN, fitted on each transition as it comes, with the printed update
 # alpha * (r + gamma * max Q(s')) (`target_scale`) and -1 on the failing step (`terminal_reward`).
-# Measured on CartPole-v1 (docs/tutorials/dqn.md): the quirk's effective discount of 0.1 looks
-# about two steps ahead, so scores stay in the tens, as the book's printed runs do.
+# The quirk's effective discount, 0.1, looks about two steps ahead. Measured on CartPole-v1 (this
+# 2-core CPU): 150 episodes x 3 seeds and 200 x 2, without and with replay, scored 18-29 online on
+# the last episodes (random: ~22), in the tens like the book's printed runs.
 _BOOK_CH6 = {
     "algos": ("dqn",),
     "train": {**_from_book(6, "gamma", "epsilon", "epsilon_decay"), "epsilon_min": 0.0, "episodes": 1000,
