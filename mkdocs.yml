@@ -64,8 +64,10 @@ nav:
   - Tutorials:
       - tutorials/index.md
       - "1-2 · States, rewards and value iteration": tutorials/concepts.md
+      - "3 · The env API in Gymnasium": tutorials/gym-api.md
       - "3 · The random baseline on Taxi": tutorials/random-baseline.md
       - "4 · Q-learning on Taxi, SARSA on the cliff": tutorials/q-learning.md
+      - "5 · A network in NumPy, by hand": tutorials/numpy-network.md
       - "5 · The Q-network": tutorials/q-network.md
       - "6 · DQN on CartPole": tutorials/dqn.md
       - "7 · Bandits: which ad to show": tutorials/bandits.md
@@ -80,6 +82,7 @@ nav:
       - Train on any Gymnasium env: how-to/gymnasium-env.md
       - Resume an interrupted run: how-to/resume.md
       - Watch an agent, make a GIF: how-to/watch.md
+      - Serve a bandit live: how-to/serve.md
   - Explanations:
       - explanations/index.md
       - One compiled program: explanations/one-program.md
@@ -90,3 +93,4 @@ nav:
       - reference/index.md
       - CLI: reference/cli.md
       - API: reference/api.md
+      - HTTP API of qlearn serve: reference/http-api.md

@@ -5,6 +5,8 @@
   pages can name the same run folder only if the later one means to reuse it.
 - `qlearn` on a page is this checkout's command: the folder of the Python running MkDocs goes first
   on PATH and this checkout's `src/` first on PYTHONPATH (and on sys.path, for the Python blocks).
+- Servers: the serve how-to starts a real `qlearn serve` (`serve_docs.py`); the build stops it at
+  its end, failed or not.
 - Figures: a block saves a PNG in the scratch folder and `figures.show(...)` copies it into the
   built page's own folder of the site (never into the repository; see `figures.py`).
 """
@@ -66,6 +68,9 @@ def on_page_content(html, page, config, files, **kwargs):
 
 
 def _leave_scratch() -> None:
+    serving = sys.modules.get("serve_docs")  # imported only by a page that started a server
+    if serving is not None:
+        serving.stop_all()
     if "home" in _state:
         os.chdir(_state.pop("home"))
     scratch = _state.pop("scratch", None)
