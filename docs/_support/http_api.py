@@ -10,8 +10,11 @@ connection: `create_app` only records where the database is until the app starts
 from __future__ import annotations
 
 import html
+import json
 
 SKIPPED = ("/docs", "/redoc", "/openapi.json")  # FastAPI's own pages about the API
+# Request bodies drawn in full under their endpoint; other models (inside a body) get a section.
+REQUEST_MODELS_INLINE = ("ExperimentBody", "KeyBody", "BatchBody")
 
 
 def schema() -> dict:
@@ -51,10 +54,11 @@ def _fields_table(model: dict, components: dict) -> list[str]:
     required = set(model.get("required", ()))
     rows = ["| field | type | required | default | description |", "|---|---|---|---|---|"]
     for name, field in model.get("properties", {}).items():
-        default = field.get("default", "")
-        default = "" if name in required else ("null" if default is None else f"`{default}`")
-        limits = [f"{key} {field[key]}" for key in ("minLength", "maxLength", "minItems", "maxItems") if key in field]
-        description = "; ".join(filter(None, [field.get("description", ""), ", ".join(limits)]))
+        # pydantic leaves a default of None out of the schema: an optional field without one is null.
+        default = "" if name in required else f"`{json.dumps(field.get('default'))}`"
+        limits = [f"{key} {node[key]}" for node in (field, *field.get("anyOf", ()))
+                  for key in ("minLength", "maxLength", "minItems", "maxItems") if key in node]
+        description = " ".join(filter(None, [field.get("description", ""), ", ".join(limits) + "." if limits else ""]))
         rows.append(f"| `{name}` | {_cell(_type(field, components))} | {'yes' if name in required else 'no'} | "
                     f"{default} | {_cell(description)} |")
     return rows
@@ -65,7 +69,7 @@ def markdown(document: dict | None = None) -> str:
     document = document or schema()
     components = document.get("components", {}).get("schemas", {})
     out = []
-    for path, methods in document["paths"].items():
+    for path, methods in sorted(document["paths"].items()):
         if path in SKIPPED:
             continue
         for method, operation in methods.items():
@@ -88,6 +92,12 @@ def markdown(document: dict | None = None) -> str:
             responses = [f"{status} {answer.get('description', '')}".strip()
                          for status, answer in operation.get("responses", {}).items()]
             out += [f"Responses: {'; '.join(responses)}.", ""]
+    nested = [name for name in components if name not in REQUEST_MODELS_INLINE and not name.endswith("ValidationError")]
+    if nested:
+        out += ["## Models inside bodies", ""]
+        for name in nested:
+            out += [f"### `{name}`", "", components[name].get("description", ""), ""]
+            out += _fields_table(components[name], components) + [""]
     return "\n".join(out)
 
 

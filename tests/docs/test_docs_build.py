@@ -9,6 +9,7 @@ the build, the figures are on the pages, and the CLI reference is the command's 
 
 from __future__ import annotations
 
+import html
 import re
 import textwrap
 from pathlib import Path
@@ -22,7 +23,8 @@ CODE_LANGUAGES = {"python", "py", "console", "bash", "sh", "shell", "pycon"}
 NOT_EXECUTED = re.compile(r"<!-- not executed: (?P<reason>[^>]{10,}) -->\s*$")
 # The tests that need the built site share one build: one pytest-xdist worker runs them all.
 on_the_built_site = pytest.mark.xdist_group("docs")
-TUTORIALS = ("concepts", "random-baseline", "q-learning", "q-network", "dqn", "bandits", "more-envs")
+TUTORIALS = ("concepts", "gym-api", "random-baseline", "q-learning", "numpy-network", "q-network", "dqn", "bandits",
+             "more-envs")
 
 
 def code_blocks(text: str) -> list[dict]:
@@ -157,3 +159,72 @@ def test_the_built_site_runs_this_checkouts_code(built_site):
     # The home page's example is executed, so its output (the optimum 7.93) is on the built page.
     home = (built_site / "index.html").read_text(encoding="utf-8")
     assert "optimum: 7.93" in home and "random policy: -771.09" in home
+
+
+def page_text(built: Path) -> str:
+    """The visible text of a built page: tags dropped, entities decoded."""
+    return html.unescape(re.sub(r"<[^>]+>", "", built.read_text(encoding="utf-8")))
+
+
+@pytest.mark.slow
+@on_the_built_site
+def test_the_serve_page_ran_against_a_live_server(built_site):
+    text = page_text(built_site / "how-to" / "serve" / "index.html")
+    # Answers only a running server gives: its address, the decision with a propensity the
+    # strategy computed, and the same answer for the same id.
+    assert re.search(r"started the server on port \d+ and put its address in \$URL \(http://127\.0\.0\.1:\d+\)", text)
+    answers = re.findall(r'\{"decision_id":"visit-42".*?"propensity":([0-9.]+).*?\}', text)
+    assert len(answers) >= 2 and len(set(answers)) == 1 and 0 < float(answers[0]) <= 1, answers
+    assert '"duplicate":true' in text and "(HTTP 409)" in text and "(HTTP 401)" in text
+    # The counts add up: 1 decision by curl and 30 batches of 100 by the Client, each rewarded.
+    assert "3,001 decisions, 3,001 rewards learned" in text
+    per_arm = [int(n) for n in re.findall(r"\{'arm': 'ad-[abc]', 'decisions': (\d+)", text)]
+    assert len(per_arm) == 3 and sum(per_arm) == 3001, per_arm
+    assert "log.csv: 3,001 rounds, 3 ads" in text  # the exported log, read by qlearn bandit offline
+    assert re.search(r"qlearn_serve_decisions_total\{[^}]*\} \d", text)  # /metrics of the same process
+    assert "while it is down: cannot reach the service" in text and "the same: True" in text
+    assert '"status":"stopped"' in text
+
+
+@pytest.mark.slow
+@on_the_built_site
+def test_the_http_api_page_lists_every_route_of_the_app(built_site):
+    import sys
+
+    sys.path.insert(0, str(DOCS / "_support"))
+    try:
+        import http_api
+    finally:
+        sys.path.remove(str(DOCS / "_support"))
+    text = page_text(built_site / "reference" / "http-api" / "index.html")
+    routes = http_api.routes()
+    assert len(routes) >= 13 and ("POST", "/v1/experiments/{name}/decisions") in routes
+    for method, path in routes:
+        assert f"{method} {path}" in text, f"{method} {path} is missing from the HTTP API page"
+    for field in ("reward_wait_seconds", "decision_id", "min_weight", "rate_limit"):
+        assert field in text
+
+
+def test_the_http_api_page_draws_fields_from_the_schema():
+    import sys
+
+    sys.path.insert(0, str(DOCS / "_support"))
+    try:
+        import http_api
+    finally:
+        sys.path.remove(str(DOCS / "_support"))
+    document = {"paths": {"/v1/things/{name}": {"post": {
+        "summary": "Make a thing", "tags": ["things"],
+        "parameters": [{"name": "name", "in": "path", "required": True, "schema": {"type": "string"}}],
+        "requestBody": {"required": True, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Thing"}}}},
+        "responses": {"201": {"description": "Made"}}}}, "/docs": {"get": {"summary": "skipped"}}},
+        "components": {"schemas": {"Thing": {"type": "object", "required": ["size"], "properties": {
+            "size": {"type": "integer", "description": "How big."},
+            "tags": {"type": "array", "items": {"type": "string"}, "default": [], "maxItems": 3},
+            "note": {"anyOf": [{"type": "string"}, {"type": "null"}]}}}}}}
+    text = http_api.markdown(document)
+    assert "## `POST /v1/things/{name}`" in text and "Make a thing" in text and "skipped" not in text
+    assert "| `size` | integer | yes |  | How big. |" in text
+    assert "| `tags` | array of string | no | `[]` | maxItems 3. |" in text
+    assert "| `note` | string or null | no | `null` |" in text
+    assert "Responses: 201 Made." in text
