@@ -1,7 +1,8 @@
 """A real `qlearn serve` for the serve how-to, started and stopped by the docs build.
 
 The page's blocks talk to it as a reader would: `start()` creates an admin and a writer key with
-`qlearn serve keys create --json`, starts `qlearn serve` on a free 127.0.0.1 port with an SQLite
+the function `qlearn serve keys create` calls (in this process, where JAX is already loaded: the
+command would start a Python and import it again for each key), starts `qlearn serve` on a free 127.0.0.1 port with an SQLite
 file in the build's scratch folder, waits for `/healthz`, and puts the address and the keys in
 $URL, $ADMIN and $WRITER, so the page's curl lines and its Python read them from the environment.
 The build's hook calls `stop_all()` at its end (and on a failed build), so no server outlives it.
@@ -9,7 +10,6 @@ The build's hook calls `stop_all()` at its end (and on a failed build), so no se
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -30,12 +30,18 @@ def _free_port() -> int:
 
 
 def create_key(db: str, role: str, experiment: str | None = None) -> str:
-    """A new API key of `role` in the database `db`, made by `qlearn serve keys create --json`."""
-    command = ["qlearn", "serve", "keys", "create", "--db", db, "--role", role, "--json"]
-    if experiment is not None:
-        command += ["--experiment", experiment]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
-    return json.loads(done.stdout)["key"]
+    """A new API key of `role` in the database `db`, as `qlearn serve keys create` makes it."""
+    from qlearn.serve import operations
+    from qlearn.serve.database import Database
+    from qlearn.serve.schema import migrate
+
+    database = Database(db)
+    try:
+        migrate(database)
+        with database.transaction():
+            return operations.create_key(database, None, role, experiment)["key"]
+    finally:
+        database.close()
 
 
 class Server:
@@ -99,11 +105,6 @@ def stop_all() -> None:
     """Stop every server this build started (the build's end)."""
     while _servers:
         _servers.pop().stop()
-
-
-def console(command: list[str]) -> str:
-    """`command` as a reader would type it (for the page)."""
-    return "$ " + " ".join(command)
 
 
 if __name__ == "__main__":  # a manual check: python docs/_support/serve_docs.py
