@@ -63,3 +63,14 @@ def test_a_slightly_different_step_is_caught(runs):
     float32_error = largest_weight_difference(runs["numpy32"], runs["numpy64"])
     off = runs["example"].qlearn_network(runs["problem"], STEPS, learning_rate=1.01e-6)
     assert largest_weight_difference(off, runs["numpy32"]) > 20 * float32_error
+
+
+def test_the_script_prints_both_losses_and_the_weight_difference(runs, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", ["ch05_numpy_network.py", "--quick"])
+    runs["example"].main()
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.strip()[:1].isdigit()]
+    assert [int(row[0]) for row in rows] == [0, 1, 2, 5, 10, 20, 49]
+    for _, numpy_loss, qlearn_loss, _ in rows:
+        assert float(qlearn_loss) == pytest.approx(float(numpy_loss), rel=1e-4)
+    assert "max |w1 difference|" in out

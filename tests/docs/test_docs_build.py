@@ -228,3 +228,29 @@ def test_the_http_api_page_draws_fields_from_the_schema():
     assert "| `tags` | array of string | no | `[]` | maxItems 3. |" in text
     assert "| `note` | string or null | no | `null` |" in text
     assert "Responses: 201 Made." in text
+
+
+@pytest.mark.slow
+@on_the_built_site
+def test_the_alpha_section_shows_what_its_prose_says(built_site):
+    text = page_text(built_site / "tutorials" / "concepts" / "index.html")
+    rows = re.findall(r"alpha ([\d.]+) +mean \|Q - Q\*\| ([\d.]+) +greedy policy succeeds ([\d.]+)", text)
+    assert len(rows) == 10, rows
+    deterministic, slippery = rows[:5], rows[5:]
+    error = {kind: [float(r[1]) for r in rows] for kind, rows in (("det", deterministic), ("slip", slippery))}
+    success = {kind: [float(r[2]) for r in rows] for kind, rows in (("det", deterministic), ("slip", slippery))}
+    assert error["det"][-1] == 0.0 and error["det"] == sorted(error["det"], reverse=True)  # falls to 0 at alpha 1
+    assert error["slip"][-1] == max(error["slip"]) and success["slip"][-1] < 0.5 < min(success["slip"][:2])
+    optimum = float(re.search(r"slippery ice \(the optimal policy succeeds ([\d.]+)\)", text).group(1))
+    assert all(optimum - s < 0.1 for s in success["slip"][:2])  # "within a few points of the optimum"
+
+
+@pytest.mark.slow
+@on_the_built_site
+def test_the_book_table_section_shows_what_its_prose_says(built_site):
+    text = page_text(built_site / "tutorials" / "bandits" / "index.html")
+    shares = [float(s) for s in re.findall(r"^[A-E] +(0\.\d+)$", text, re.MULTILINE)]
+    assert len(shares) == 5 and all(0.19 <= s <= 0.21 for s in shares), shares  # the book's 0.19-0.21
+    ends = dict(re.findall(r"^(random|greedy|epsilon 1\.0, x0\.999 a view) .*ends on the best ad in (\d+)% of replays",
+                           text, re.MULTILINE))
+    assert int(ends["epsilon 1.0, x0.999 a view"]) > 75 and int(ends["greedy"]) < 75, ends
