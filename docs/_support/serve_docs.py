@@ -50,7 +50,9 @@ class Server:
     def __init__(self, db: str, port: int | None = None):
         self.db, self.port = db, port or _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.command = ["qlearn", "serve", "--db", db, "--port", str(self.port), "--log-level", "warning"]
+        # No rate limit: the page's client sends thousands of requests as fast as it can.
+        self.command = ["qlearn", "serve", "--db", db, "--port", str(self.port), "--rate-limit", "0",
+                        "--log-level", "warning"]
         self.log = Path(f"serve-{self.port}.log")
         with open(self.log, "w") as log:
             self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT)

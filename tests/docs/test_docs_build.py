@@ -161,6 +161,18 @@ def test_the_built_site_runs_this_checkouts_code(built_site):
     assert "optimum: 7.93" in home and "random policy: -771.09" in home
 
 
+def support_module(name: str):
+    """A module of docs/_support (the build's helpers), imported as the build imports it."""
+    import importlib
+    import sys
+
+    sys.path.insert(0, str(DOCS / "_support"))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(DOCS / "_support"))
+
+
 def page_text(built: Path) -> str:
     """The visible text of a built page: tags dropped, entities decoded."""
     return html.unescape(re.sub(r"<[^>]+>", "", built.read_text(encoding="utf-8")))
@@ -183,19 +195,13 @@ def test_the_serve_page_ran_against_a_live_server(built_site):
     assert "log.csv: 3,001 rounds, 3 ads" in text  # the exported log, read by qlearn bandit offline
     assert re.search(r"qlearn_serve_decisions_total\{[^}]*\} \d", text)  # /metrics of the same process
     assert "while it is down: cannot reach the service" in text and "the same: True" in text
-    assert '"status":"stopped"' in text
+    assert '"status":"stopped"' in text and 'is stopped; resume it to decide again."}  (HTTP 409)' in text
 
 
 @pytest.mark.slow
 @on_the_built_site
 def test_the_http_api_page_lists_every_route_of_the_app(built_site):
-    import sys
-
-    sys.path.insert(0, str(DOCS / "_support"))
-    try:
-        import http_api
-    finally:
-        sys.path.remove(str(DOCS / "_support"))
+    http_api = support_module("http_api")
     text = page_text(built_site / "reference" / "http-api" / "index.html")
     routes = http_api.routes()
     assert len(routes) >= 13 and ("POST", "/v1/experiments/{name}/decisions") in routes
@@ -206,13 +212,7 @@ def test_the_http_api_page_lists_every_route_of_the_app(built_site):
 
 
 def test_the_http_api_page_draws_fields_from_the_schema():
-    import sys
-
-    sys.path.insert(0, str(DOCS / "_support"))
-    try:
-        import http_api
-    finally:
-        sys.path.remove(str(DOCS / "_support"))
+    http_api = support_module("http_api")
     document = {"paths": {"/v1/things/{name}": {"post": {
         "summary": "Make a thing", "tags": ["things"],
         "parameters": [{"name": "name", "in": "path", "required": True, "schema": {"type": "string"}}],
