@@ -5,11 +5,14 @@ the function `qlearn serve keys create` calls (in this process, where JAX is alr
 command would start a Python and import it again for each key), starts `qlearn serve` on a free 127.0.0.1 port with an SQLite
 file in the build's scratch folder, waits for `/healthz`, and puts the address and the keys in
 $URL, $ADMIN and $WRITER, so the page's curl lines and its Python read them from the environment.
-The build's hook calls `stop_all()` at its end (and on a failed build), so no server outlives it.
+The build's hook calls `stop_all()` at its end (and on a failed build), so no server outlives it;
+should the build itself be killed (a test's timeout sends SIGKILL, which runs no hook), Linux sends
+each server SIGTERM as its parent dies (`PR_SET_PDEATHSIG`).
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import socket
@@ -21,6 +24,18 @@ from pathlib import Path
 
 READY_TIMEOUT_S = 180.0
 _servers: list["Server"] = []
+
+
+# Runs the command after asking Linux for SIGTERM when the build's process dies (1: PR_SET_PDEATHSIG,
+# kept across exec); where there is no prctl (macOS) the hook's stop_all is the only stop. A small
+# launcher rather than Popen's preexec_fn, which is unsafe in a process with threads (JAX's).
+LAUNCHER = """import ctypes, os, signal, sys
+try:
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
+except (OSError, AttributeError):
+    pass
+os.execvp(sys.argv[1], sys.argv[1:])
+"""
 
 
 def _free_port() -> int:
@@ -55,7 +70,8 @@ class Server:
                         "--log-level", "warning"]
         self.log = Path(f"serve-{self.port}.log")
         with open(self.log, "w") as log:
-            self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT)
+            self.process = subprocess.Popen([sys.executable, "-c", LAUNCHER, *self.command], stdout=log,
+                                            stderr=subprocess.STDOUT)
         _servers.append(self)
         self._wait_ready()
 
@@ -107,6 +123,9 @@ def stop_all() -> None:
     """Stop every server this build started (the build's end)."""
     while _servers:
         _servers.pop().stop()
+
+
+atexit.register(stop_all)  # a build that ends without its hooks (an exception, Ctrl-C) stops them too
 
 
 if __name__ == "__main__":  # a manual check: python docs/_support/serve_docs.py

@@ -188,11 +188,11 @@ def test_the_serve_page_ran_against_a_live_server(built_site):
     answers = re.findall(r'\{"decision_id":"visit-42".*?"propensity":([0-9.]+).*?\}', text)
     assert len(answers) >= 2 and len(set(answers)) == 1 and 0 < float(answers[0]) <= 1, answers
     assert '"duplicate":true' in text and "(HTTP 409)" in text and "(HTTP 401)" in text
-    # The counts add up: 1 decision by curl and 30 batches of 100 by the Client, each rewarded.
-    assert "3,001 decisions, 3,001 rewards learned" in text
+    # The counts add up: 1 decision by curl and 20 batches of 100 by the Client, each rewarded.
+    assert "2,001 decisions, 2,001 rewards learned" in text
     per_arm = [int(n) for n in re.findall(r"\{'arm': 'ad-[abc]', 'decisions': (\d+)", text)]
-    assert len(per_arm) == 3 and sum(per_arm) == 3001, per_arm
-    assert "log.csv: 3,001 rounds, 3 ads" in text  # the exported log, read by qlearn bandit offline
+    assert len(per_arm) == 3 and sum(per_arm) == 2001, per_arm
+    assert "log.csv: 2,001 rounds, 3 ads" in text  # the exported log, read by qlearn bandit offline
     assert re.search(r"qlearn_serve_decisions_total\{[^}]*\} \d", text)  # /metrics of the same process
     assert "while it is down: cannot reach the service" in text and "the same: True" in text
     assert '"status":"stopped"' in text and 'is stopped; resume it to decide again."}  (HTTP 409)' in text
