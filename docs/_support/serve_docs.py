@@ -1,13 +1,14 @@
 """A real `qlearn serve` for the serve how-to, started and stopped by the docs build.
 
-The page's blocks talk to it as a reader would: `start()` creates an admin and a writer key with
-the function `qlearn serve keys create` calls (in this process, where JAX is already loaded: the
-command would start a Python and import it again for each key), starts `qlearn serve` on a free 127.0.0.1 port with an SQLite
-file in the build's scratch folder, waits for `/healthz`, and puts the address and the keys in
-$URL, $ADMIN and $WRITER, so the page's curl lines and its Python read them from the environment.
-The build's hook calls `stop_all()` at its end (and on a failed build), so no server outlives it;
-should the build itself be killed (a test's timeout sends SIGKILL, which runs no hook), Linux sends
-each server SIGTERM as its parent dies (`PR_SET_PDEATHSIG`).
+The page's blocks talk to it as a reader would. `start()` creates an admin and a writer key with
+the function `qlearn serve keys create` calls (in this process, where JAX is loaded already; the
+command would start a Python and import JAX again for each key), starts `qlearn serve` on a free
+127.0.0.1 port with an SQLite file in the build's scratch folder, waits for `/healthz`, and puts
+the address and the keys in $URL, $ADMIN and $WRITER, so that the page's curl lines and its Python
+read them from the environment. The build's hook calls `stop_all()` at its end (and on a failed
+build), so no server outlives it; should the build itself be killed (a test's timeout sends
+SIGKILL, which runs no hook), Linux sends each server SIGTERM as its parent dies
+(`PR_SET_PDEATHSIG`).
 """
 
 from __future__ import annotations

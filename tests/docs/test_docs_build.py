@@ -216,7 +216,8 @@ def test_the_http_api_page_draws_fields_from_the_schema():
     document = {"paths": {"/v1/things/{name}": {"post": {
         "summary": "Make a thing", "tags": ["things"],
         "parameters": [{"name": "name", "in": "path", "required": True, "schema": {"type": "string"}}],
-        "requestBody": {"required": True, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Thing"}}}},
+        "requestBody": {"required": True,
+                        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Thing"}}}},
         "responses": {"201": {"description": "Made"}}}}, "/docs": {"get": {"summary": "skipped"}}},
         "components": {"schemas": {"Thing": {"type": "object", "required": ["size"], "properties": {
             "size": {"type": "integer", "description": "How big."},
