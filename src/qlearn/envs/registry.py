@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import inspect
 import logging
 from typing import Any, Callable, NamedTuple
@@ -16,6 +17,7 @@ from typing import Any, Callable, NamedTuple
 import gymnasium
 from gymnasium.utils import seeding
 
+from qlearn.envs import algorithmic
 from qlearn.envs.acrobot import Acrobot
 from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
@@ -24,6 +26,7 @@ from qlearn.envs.frozen_lake import FrozenLake
 from qlearn.envs.gymnasium import HostEnv, NativeGymnasiumEnv
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
+from qlearn.envs.tabular_table import from_gymnasium as compiled_from_table, has_table
 from qlearn.envs.taxi import Taxi
 from qlearn.errors import QlearnError
 
@@ -50,6 +53,9 @@ NATIVE = {
     "Acrobot-v1": _Native(Acrobot, {}, 500, -100.0),
     "Pendulum-v1": _Native(Pendulum, {}, 200, None),
 }
+# gym 0.19's algorithmic tasks (removed from gym in 0.20, never in Gymnasium): native only.
+NATIVE.update({task_id: _Native(algorithmic.constructor(task_id), {}, algorithmic.REGISTERED_STEPS, task.reward_threshold)
+               for task_id, task in algorithmic.TASKS.items()})
 # Ids from older Gymnasium / Gym releases (and the book) and the id that replaced each.
 ALIASES = {
     "Taxi-v2": "Taxi-v4",
@@ -112,7 +118,7 @@ def make(env_id_or_env, **kwargs):
     if isinstance(env, (NativeEnv, HostEnv, gymnasium.Env)):
         if kwargs:
             raise QlearnError(f"make got an env object and the options {sorted(kwargs)}; options only go with an id such as make('Taxi-v4', is_rainy=True).")
-        return HostEnv(env) if isinstance(env, gymnasium.Env) else env
+        return from_gymnasium_env(env) if isinstance(env, gymnasium.Env) else env
     if not isinstance(env, str):
         raise QlearnError(f"make got {type(env).__name__}; give an env id such as 'Taxi-v4' or a gymnasium.Env.")
     if env in ALIASES:
@@ -120,9 +126,41 @@ def make(env_id_or_env, **kwargs):
         env = ALIASES[env]
     if env in NATIVE:
         return _make_native(env, kwargs)
+    if ":" in env:
+        return from_gymnasium_env(gymnasium.make(_import_registering(env), **kwargs), env, kwargs)
     if env in gymnasium.registry:
-        return HostEnv(gymnasium.make(env, **kwargs))
+        return from_gymnasium_env(gymnasium.make(env, **kwargs))
     raise _unknown_id(env)
+
+
+def _import_registering(module_and_id: str) -> str:
+    """Import the module of `"module:EnvId"` (which registers `EnvId` with Gymnasium): the `EnvId`."""
+    module, _, env_id = module_and_id.partition(":")
+    try:
+        importlib.import_module(module)
+    except Exception as exc:  # any failure inside a user's module is theirs to see, in one line
+        raise QlearnError(f"{module_and_id!r}: importing the module {module!r} failed ({type(exc).__name__}: {exc}); "
+                          "check that it is installed or on PYTHONPATH and imports on its own.") from None
+    if env_id not in gymnasium.registry:
+        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(repr(f'{module}:{c}') for c in close)}?" if close else \
+            "it must call gymnasium.register(id=..., entry_point=...) when imported."
+        raise QlearnError(f"{module_and_id!r}: the module {module!r} imported but registers no env {env_id!r} with Gymnasium; {hint}")
+    return env_id
+
+
+def from_gymnasium_env(gym_env: gymnasium.Env, env_id: str | None = None, kwargs: dict | None = None):
+    """A Gymnasium env as qlearn trains it: compiled from its toy-text `P` table when it has one that
+    matches its own step (`tabular_table.from_gymnasium`), else a `HostEnv`; `env_id` (a
+    `module:EnvId` string) is what the spec and a run's record call it."""
+    if has_table(gym_env):
+        compiled = compiled_from_table(gym_env, env_id, kwargs)
+        if compiled is not None:
+            return compiled
+    host = HostEnv(gym_env)
+    if env_id is not None:
+        host.spec = dataclasses.replace(host.spec, id=env_id, kwargs=dict(kwargs or {}))
+    return host
 
 
 def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
@@ -142,6 +180,8 @@ def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, se
     started the next episode. Classic-control envs come back as `gymnasium.make(env.spec.id,
     **env.spec.kwargs)`, which has the same dynamics but cannot take other params.
     """
+    if hasattr(env, "to_gymnasium"):  # an env with a Gymnasium face of its own (the algorithmic tasks)
+        return env.to_gymnasium(params=params, render_mode=render_mode, seed=seed)
     if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
         if params is not None:
             raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "
