@@ -601,7 +601,9 @@ def optimal(env_or_id, gamma: float = 0.99, **env_kwargs) -> Solution:
     _check_exact_table(env)
     spec = env.spec
     env_id = spec.id
-    key = {**_env_key(env, with_table=not isinstance(env_or_id, str)), "gamma": gamma}
+    # An id fixes a built-in env's table; a user's own table (`module:Id`) may change between sessions.
+    fixed_by_id = isinstance(env_or_id, str) and getattr(env, "fixed_by_id", True)
+    key = {**_env_key(env, with_table=not fixed_by_id), "gamma": gamma}
     shapes = {"q": (spec.n_states, spec.n_actions), "v": (spec.n_states,), "policy": (spec.n_states,)}
     solution = cached_values.load_record("optimum", key, Solution, shapes)
     if solution is None:

@@ -12,6 +12,8 @@ from qlearn.envs.registry import make, native_ids, to_gymnasium
 from qlearn.envs.taxi import Taxi
 from qlearn.envs import wrappers  # noqa: E402 (after the envs it wraps)
 from qlearn.envs.wrappers import discrete_actions, discretize, normalize_observation, observation_stats
+from qlearn.envs.history import observation_history
+from qlearn.envs.tabular_table import tabular_env
 
 __all__ = [
     "Acrobot",
@@ -32,7 +34,9 @@ __all__ = [
     "make",
     "native_ids",
     "normalize_observation",
+    "observation_history",
     "observation_stats",
+    "tabular_env",
     "to_gymnasium",
     "wrappers",
 ]

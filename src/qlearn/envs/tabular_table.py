@@ -67,7 +67,14 @@ def _check_initial(initial, n_states: int, where: str) -> np.ndarray:
     return initial / initial.sum()
 
 
-def tabular_env(P, initial, max_steps: int | None = None, env_id: str = "TabularEnv", kwargs: dict | None = None) -> TabularEnv:
+class OwnTableEnv(TabularEnv):
+    """A native tabular env driven by a user's own table (`tabular_env`, `make` on a toy-text env)."""
+
+    # Its id does not fix its table (the user's code may change it): cached values key on the table.
+    fixed_by_id = False
+
+
+def tabular_env(P, initial, max_steps: int | None = None, env_id: str = "TabularEnv", kwargs: dict | None = None) -> OwnTableEnv:
     """A native tabular env from a bare toy-text table.
 
     Args:
@@ -84,7 +91,7 @@ def tabular_env(P, initial, max_steps: int | None = None, env_id: str = "Tabular
     check_P(P, n_states, n_actions, where)
     table = table_from_gymnasium_P(P, _check_initial(initial, n_states, where))
     spec = EnvSpec(env_id, n_actions, n_states, max_steps=check_max_steps(max_steps), kwargs=dict(kwargs or {}))
-    return TabularEnv(spec, table)
+    return OwnTableEnv(spec, table)
 
 
 def _outcomes_row(P, where: str):
