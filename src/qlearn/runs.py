@@ -52,7 +52,7 @@ METRICS_ROW_BYTES = 1 << 10
 def default_run_dir(config: TrainConfig, root: Path = DEFAULT_ROOT, prefix: str | None = None) -> Path:
     """A fresh folder name under `root`: `<env>-<algo>-<YYYYmmdd-HHMMSS>` (suffixed if taken)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = root / f"{prefix or config.env}-{config.algo}-{stamp}"
+    base = root / f"{prefix or config.env.replace(':', '-')}-{config.algo}-{stamp}"  # `module:EnvId` ids too
     path, n = base, 1
     while path.exists():
         n += 1

@@ -110,17 +110,19 @@ def play(*args, **kwargs):
 from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, TABULAR_RULES, TIE_BREAKS  # noqa: E402
 
 TUNABLE_ALGOS = (*TABULAR_RULES, *DEEP_ALGOS)
-# qlearn.envs.registry: every native id is also a Gymnasium id; these older ids are qlearn's own.
+# qlearn.envs.registry: the native ids (gym's algorithmic tasks are qlearn's alone); the older ids are aliases.
 NATIVE_ENV_IDS = ("Taxi-v4", "FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalkingSlippery-v1",
-                  "CartPole-v1", "CartPole-v0", "MountainCar-v0", "Acrobot-v1", "Pendulum-v1")
+                  "CartPole-v1", "CartPole-v0", "MountainCar-v0", "Acrobot-v1", "Pendulum-v1",
+                  "Copy-v0", "RepeatCopy-v0", "DuplicatedInput-v0", "Reverse-v0", "ReversedAddition-v0",
+                  "ReversedAddition3-v0")
 ENV_ALIASES = {"Taxi-v2": "Taxi-v4", "Taxi-v3": "Taxi-v4", "CliffWalking-v0": "CliffWalking-v1",
                "FrozenLake-v0": "FrozenLake-v1", "FrozenLake8x8-v0": "FrozenLake8x8-v1"}
 
 
 def check_env_id(env_id: str) -> None:
     """Refuse an id that is neither qlearn's nor registered with Gymnasium (registry.make's sentence)."""
-    if env_id in ENV_ALIASES or env_id in NATIVE_ENV_IDS:
-        return
+    if env_id in ENV_ALIASES or env_id in NATIVE_ENV_IDS or ":" in env_id:
+        return  # `module:EnvId`: make() imports the module and names what is wrong
     import gymnasium  # its registry of ids imports no JAX
 
     if env_id in gymnasium.registry:
