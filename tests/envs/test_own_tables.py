@@ -35,6 +35,7 @@ def test_a_p_table_env_steps_as_its_own_step():
         gym_obs, gym_reward, gym_terminated, gym_truncated, _ = gym_env.step(action)
         assert (int(info["final_observation"]), float(reward), bool(terminated), bool(truncated)) == \
             (gym_obs, gym_reward, gym_terminated, gym_truncated)
+        assert bool(info["success"]) == gym_terminated, "success: reaching the goal, the one ending"
         if gym_terminated or gym_truncated:
             gym_obs, _ = gym_env.reset()
             assert int(obs) == gym_obs
@@ -57,6 +58,7 @@ def test_the_optimum_of_a_hand_solved_mdp():
     solution = qlearn.optimal(env, gamma=0.9)
     np.testing.assert_allclose(solution.v[:2], [4.5, 5.0], atol=1e-6)
     assert int(solution.policy[0]) == 1, "waiting for the gamble (4.5) beats the sure 1"
+    np.testing.assert_array_equal(np.asarray(env.transition_table().success)[1, :, :2], [[True, False]] * 2)
     windy = qlearn.optimal("own_envs:WindyGridworld-v0", gamma=1.0)
     assert windy.mean_return == pytest.approx(-15.0), "Sutton and Barto: 15 steps on the shortest path"
 

@@ -83,15 +83,27 @@ def tabular_env(P, initial, max_steps: int | None = None, env_id: str = "Tabular
         initial: [S] the start distribution.
         max_steps: truncate episodes after this many steps; None for no limit.
         env_id, kwargs: what the env's spec (and a run's record) calls it.
+
+    An outcome counts as a success (the metrics' `success`) when it ends the episode with the best
+    reward any ending in the table gives: FrozenLake's goal, not its holes.
     """
     where = f"tabular_env({env_id!r})"
     if not hasattr(P, "__len__") or len(P) == 0:
         raise QlearnError(f"{where} got P={type(P).__name__}; give P[s][a] = [(prob, next_state, reward, terminated), ...].")
     n_states, n_actions = len(P), len(_outcomes_row(P, where))
     check_P(P, n_states, n_actions, where)
-    table = table_from_gymnasium_P(P, _check_initial(initial, n_states, where))
+    table = table_from_gymnasium_P(P, _check_initial(initial, n_states, where), success=_best_ending(P))
     spec = EnvSpec(env_id, n_actions, n_states, max_steps=check_max_steps(max_steps), kwargs=dict(kwargs or {}))
     return OwnTableEnv(spec, table)
+
+
+def _best_ending(P):
+    """The `success` rule of a user's table: an outcome that ends the episode with the best reward
+    any ending gives (FrozenLake's goal, not its holes; the windy gridworld's goal). Self-loops of
+    absorbing states are left out: an episode has ended before it could take one."""
+    endings = [r for s in range(len(P)) for a in range(len(P[s])) for _, nxt, r, term in P[s][a] if term and nxt != s]
+    best = max(endings, default=None)
+    return lambda s, a, outcome: bool(outcome[3]) and outcome[1] != s and outcome[2] == best
 
 
 def _outcomes_row(P, where: str):
