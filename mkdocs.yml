@@ -70,6 +70,7 @@ nav:
       - "6 · DQN on CartPole": tutorials/dqn.md
       - "7 · Bandits: which ad to show": tutorials/bandits.md
       - "8 · More environments, A/B versus bandit": tutorials/more-envs.md
+      - "8 · Your own environment": tutorials/own-env.md
   - How-to guides:
       - how-to/index.md
       - Tune hyperparameters: how-to/tune.md
@@ -78,6 +79,7 @@ nav:
       - Track with TensorBoard or MLflow: how-to/track.md
       - Bring your own network: how-to/own-network.md
       - Train on any Gymnasium env: how-to/gymnasium-env.md
+      - Write a native JAX env: how-to/native-env.md
       - Resume an interrupted run: how-to/resume.md
       - Watch an agent, make a GIF: how-to/watch.md
   - Explanations:

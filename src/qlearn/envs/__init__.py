@@ -8,7 +8,7 @@ from qlearn.envs.frozen_lake import FrozenLake, generate_random_map
 from qlearn.envs.gymnasium import HostEnv
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
-from qlearn.envs.registry import make, native_ids, to_gymnasium
+from qlearn.envs.registry import make, native_ids, register, to_gymnasium
 from qlearn.envs.taxi import Taxi
 from qlearn.envs import wrappers  # noqa: E402 (after the envs it wraps)
 from qlearn.envs.wrappers import discrete_actions, discretize, normalize_observation, observation_stats
@@ -36,6 +36,7 @@ __all__ = [
     "normalize_observation",
     "observation_history",
     "observation_stats",
+    "register",
     "tabular_env",
     "to_gymnasium",
     "wrappers",

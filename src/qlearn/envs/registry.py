@@ -66,6 +66,27 @@ ALIASES = {
 }
 
 
+def register(env_id: str, constructor: Callable[..., NativeEnv], *, max_episode_steps: int | None = None,
+             reward_threshold: float | None = None, kwargs: dict[str, Any] | None = None) -> None:
+    """Register a native env of your own, so `make(env_id)` builds it; a module that calls this when
+    imported is named on the command line as `module:env_id`.
+
+    Args:
+        env_id: the id, without a colon (`"Corridor-v0"`).
+        constructor: builds the env from keyword options; it takes `max_episode_steps`, which
+            `make` passes (`max_episode_steps` below unless the caller gives one).
+        max_episode_steps, reward_threshold, kwargs: as in `gymnasium.register`.
+    """
+    if not isinstance(env_id, str) or not env_id or ":" in env_id:
+        raise QlearnError(f"register got env_id={env_id!r}; give an id without a colon, such as 'Corridor-v0'.")
+    if not callable(constructor) or "max_episode_steps" not in _allowed_kwargs(constructor):
+        raise QlearnError(f"register({env_id!r}) got {constructor!r}; give a callable that takes max_episode_steps "
+                          "(and the env's other options) and returns a qlearn.envs.NativeEnv.")
+    if env_id in NATIVE and NATIVE[env_id].constructor is not constructor:
+        raise QlearnError(f"{env_id!r} is already a native env id; register yours under another id.")
+    NATIVE[env_id] = _Native(constructor, dict(kwargs or {}), max_episode_steps, reward_threshold)
+
+
 def native_ids() -> tuple[str, ...]:
     """The ids `make` builds as native (compiled) envs."""
     return tuple(NATIVE)
@@ -127,7 +148,12 @@ def make(env_id_or_env, **kwargs):
     if env in NATIVE:
         return _make_native(env, kwargs)
     if ":" in env:
-        return from_gymnasium_env(gymnasium.make(_import_registering(env), **kwargs), env, kwargs)
+        env_id = _import_registering(env)
+        if env_id in NATIVE:  # a native env of the user's own (`register`)
+            native = _make_native(env_id, kwargs)
+            native.spec = dataclasses.replace(native.spec, id=env)
+            return native
+        return from_gymnasium_env(gymnasium.make(env_id, **kwargs), env, kwargs)
     if env in gymnasium.registry:
         return from_gymnasium_env(gymnasium.make(env, **kwargs))
     raise _unknown_id(env)
@@ -141,11 +167,12 @@ def _import_registering(module_and_id: str) -> str:
     except Exception as exc:  # any failure inside a user's module is theirs to see, in one line
         raise QlearnError(f"{module_and_id!r}: importing the module {module!r} failed ({type(exc).__name__}: {exc}); "
                           "check that it is installed or on PYTHONPATH and imports on its own.") from None
-    if env_id not in gymnasium.registry:
-        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3, cutoff=0.5)
+    if env_id not in gymnasium.registry and env_id not in NATIVE:
+        close = difflib.get_close_matches(env_id, [*gymnasium.registry, *NATIVE], n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(repr(f'{module}:{c}') for c in close)}?" if close else \
-            "it must call gymnasium.register(id=..., entry_point=...) when imported."
-        raise QlearnError(f"{module_and_id!r}: the module {module!r} imported but registers no env {env_id!r} with Gymnasium; {hint}")
+            "it must call gymnasium.register(id=..., entry_point=...) or qlearn.envs.register when imported."
+        raise QlearnError(f"{module_and_id!r}: the module {module!r} imported but registers no env {env_id!r} (with Gymnasium or "
+                          f"qlearn.envs.register); {hint}")
     return env_id
 
 
