@@ -12,7 +12,13 @@ from qlearn.envs.registry import is_native
 from qlearn.errors import QlearnError
 
 
-@pytest.mark.parametrize("env_id", native_ids())
+def test_the_native_ids_gymnasium_lacks_are_gyms_algorithmic_tasks():
+    from qlearn.envs.algorithmic import TASKS
+
+    assert [i for i in native_ids() if i not in gymnasium.registry] == list(TASKS)
+
+
+@pytest.mark.parametrize("env_id", [i for i in native_ids() if i in gymnasium.registry])
 def test_native_spec_matches_gymnasium_registry(env_id):
     env = make(env_id)
     registered = gymnasium.spec(env_id)

@@ -23,8 +23,7 @@ import numpy as np
 from flax import struct
 
 from qlearn.envs.core import NativeEnv
-from qlearn.envs import wrappers
-from qlearn.envs.wrappers import Wrapper
+from qlearn.envs.wrappers import WRAPPERS, Wrapper
 from qlearn.errors import QlearnError
 
 # The largest history table this wrapper builds (states); a Q-table row per state and action.
@@ -129,4 +128,4 @@ def observation_history(env: NativeEnv, k: int = 1) -> ObservationHistory:
 
 # A run's record names its wrappers; `wrappers.from_config` rebuilds this one by its kind (registered
 # here, beside the wrapper, so wrappers.py need not import this module).
-wrappers.WRAPPERS["observation_history"] = observation_history
+WRAPPERS["observation_history"] = observation_history

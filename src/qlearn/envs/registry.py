@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import importlib
+from importlib import import_module
 import inspect
 import logging
 from typing import Any, Callable, NamedTuple
@@ -17,8 +17,11 @@ from typing import Any, Callable, NamedTuple
 import gymnasium
 from gymnasium.utils import seeding
 
-from qlearn.envs import algorithmic
 from qlearn.envs.acrobot import Acrobot
+from qlearn.envs.algorithmic.gymnasium_face import AlgorithmicGymnasiumEnv
+from qlearn.envs.algorithmic.registration import REGISTERED_STEPS, constructor as algorithmic_constructor
+from qlearn.envs.algorithmic.tape import AlgorithmicEnv
+from qlearn.envs.algorithmic.tasks import TASKS
 from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
 from qlearn.envs.core import NativeEnv, TabularEnv
@@ -54,8 +57,8 @@ NATIVE = {
     "Pendulum-v1": _Native(Pendulum, {}, 200, None),
 }
 # gym 0.19's algorithmic tasks (removed from gym in 0.20, never in Gymnasium): native only.
-NATIVE.update({task_id: _Native(algorithmic.constructor(task_id), {}, algorithmic.REGISTERED_STEPS, task.reward_threshold)
-               for task_id, task in algorithmic.TASKS.items()})
+NATIVE.update({task_id: _Native(algorithmic_constructor(task_id), {}, REGISTERED_STEPS, task.reward_threshold)
+               for task_id, task in TASKS.items()})
 # Ids from older Gymnasium / Gym releases (and the book) and the id that replaced each.
 ALIASES = {
     "Taxi-v2": "Taxi-v4",
@@ -163,7 +166,7 @@ def _import_registering(module_and_id: str) -> str:
     """Import the module of `"module:EnvId"` (which registers `EnvId` with Gymnasium): the `EnvId`."""
     module, _, env_id = module_and_id.partition(":")
     try:
-        importlib.import_module(module)
+        import_module(module)
     except Exception as exc:  # any failure inside a user's module is theirs to see, in one line
         raise QlearnError(f"{module_and_id!r}: importing the module {module!r} failed ({type(exc).__name__}: {exc}); "
                           "check that it is installed or on PYTHONPATH and imports on its own.") from None
@@ -207,8 +210,8 @@ def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, se
     started the next episode. Classic-control envs come back as `gymnasium.make(env.spec.id,
     **env.spec.kwargs)`, which has the same dynamics but cannot take other params.
     """
-    if hasattr(env, "to_gymnasium"):  # an env with a Gymnasium face of its own (the algorithmic tasks)
-        return env.to_gymnasium(params=params, render_mode=render_mode, seed=seed)
+    if isinstance(env, AlgorithmicEnv):  # gym's Tuple actions and text render
+        return AlgorithmicGymnasiumEnv(env, params=params, render_mode=render_mode, seed=seed)
     if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
         if params is not None:
             raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "

@@ -135,8 +135,9 @@ class AlgorithmicEnv(NativeEnv):
     """One of gym's algorithmic tasks (`Task`), native: vmapped lanes, each with its curriculum.
 
     Observations are `Discrete(base + 1)` (`spec.n_states`); actions are the flat indices of
-    `flat_action` (`spec.n_actions`: Copy 20, Reverse 8, ReversedAddition 24). `to_gymnasium(env)`
-    gives gym's `Tuple(Discrete(moves), Discrete(2), Discrete(base))` face with the ansi render.
+    `flat_action` (`spec.n_actions`: Copy 20, Reverse 8, ReversedAddition 24).
+    `qlearn.to_gymnasium(env)` gives gym's `Tuple(Discrete(moves), Discrete(2), Discrete(base))`
+    face with the ansi render (`gymnasium_face.py`).
 
     Args:
         task: the task (`qlearn.envs.algorithmic.TASKS[id]`).
@@ -231,9 +232,3 @@ class AlgorithmicEnv(NativeEnv):
         new_state = jax.tree.map(lambda r, n: jnp.where(done, r, n), following, next_state)
         info = {"final_observation": self.observe(next_state), "penalty": self.is_penalty(reward), "success": success}
         return self.observe(new_state), new_state, reward, terminated, truncated, info
-
-    def to_gymnasium(self, params=None, render_mode: str | None = None, seed: int | None = None):
-        """Gym's face of this env: Tuple actions, the ansi render (see `gymnasium_face`)."""
-        from qlearn.envs.algorithmic.gymnasium_face import AlgorithmicGymnasiumEnv
-
-        return AlgorithmicGymnasiumEnv(self, params=params, render_mode=render_mode, seed=seed)
