@@ -1,65 +1,43 @@
 """Toy-text envs of a user's own, for the P-table and `module:Id` tests: importing this module
 registers them with Gymnasium (as a user's package would).
 
-- `WindyGridworld-v0`: Sutton and Barto's windy gridworld (Example 6.5): 7 x 10, the wind pushes
-  up by 0, 0, 0, 1, 1, 1, 2, 2, 1, 0 cells per column, -1 a step until the goal. The shortest
-  path takes 15 steps.
+- `WindyGridworld-v0`: the tutorial's Sutton and Barto windy gridworld (Example 6.5): 7 x 10, the
+  wind pushes up by 0, 0, 0, 1, 1, 1, 2, 2, 1, 0 cells per column, -1 a step until the goal. The
+  shortest path takes 15 steps.
 - `LyingGridworld-v0`: the same env, whose `P` forgets the wind in column 6.
 - `TwoChoices-v0`: a hand-solved MDP (see `TwoChoices`).
 """
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import gymnasium
-import numpy as np
 from gymnasium import spaces
 
-ROWS, COLS = 7, 10
-WIND = (0, 0, 0, 1, 1, 1, 2, 2, 1, 0)
-START, GOAL = (3, 0), (3, 7)
-MOVES = ((-1, 0), (0, 1), (1, 0), (0, -1))  # up, right, down, left
-
-
-def windy_move(state: int, action: int, wind=WIND) -> int:
-    row, col = divmod(state, COLS)
-    d_row, d_col = MOVES[action]
-    row = min(max(row + d_row - wind[col], 0), ROWS - 1)
-    col = min(max(col + d_col, 0), COLS - 1)
-    return row * COLS + col
-
-
-class WindyGridworld(gymnasium.Env):
-    """Toy-text style: `self.s`, a `P` table, `initial_state_distrib`; `step` follows its own rule."""
-
-    metadata = {"render_modes": []}
-    table_wind = WIND
-
-    def __init__(self):
-        self.observation_space, self.action_space = spaces.Discrete(ROWS * COLS), spaces.Discrete(4)
-        goal = GOAL[0] * COLS + GOAL[1]
-        self.P = {s: {a: [(1.0, windy_move(s, a, self.table_wind), -1.0, windy_move(s, a, self.table_wind) == goal)]
-                      for a in range(4)} for s in range(ROWS * COLS)}
-        self.P[goal] = {a: [(1.0, goal, 0.0, True)] for a in range(4)}
-        self.initial_state_distrib = np.eye(ROWS * COLS)[START[0] * COLS + START[1]]
-        self.s = START[0] * COLS + START[1]
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.s = START[0] * COLS + START[1]
-        return self.s, {}
-
-    def step(self, action):
-        goal = GOAL[0] * COLS + GOAL[1]
-        if self.s == goal:
-            return self.s, 0.0, True, False, {}
-        self.s = windy_move(self.s, int(action))
-        return self.s, -1.0, self.s == goal, False, {}
-
+# The tutorial's windy gridworld (docs/_support/windy_gridworld.py) is the one tested; importing it
+# registers WindyGridworld-v0.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "docs" / "_support"))
+from windy_gridworld import COLS, GOAL, MOVES, ROWS, WIND, WindyGridworld  # noqa: E402
 
 class LyingGridworld(WindyGridworld):
     """Its table says column 6 has no wind; its step still blows there."""
 
-    table_wind = WIND[:6] + (0,) + WIND[7:]
+    def __init__(self):
+        super().__init__()
+        still_air = WIND[:6] + [0] + WIND[7:]
+        for s in range(ROWS * COLS):
+            if s % COLS == 6:
+                self.P[s] = {a: [(1.0, windy_move(s, a, still_air), -1.0, windy_move(s, a, still_air) == GOAL)]
+                             for a in range(4)}
+
+
+def windy_move(s: int, action: int, wind=WIND) -> int:
+    """The windy gridworld's move under `wind` (the tutorial's `next_state` for its own wind)."""
+    row, col = divmod(s, COLS)
+    d_row, d_col = MOVES[action]
+    return min(max(row + d_row - wind[col], 0), ROWS - 1) * COLS + min(max(col + d_col, 0), COLS - 1)
 
 
 class TwoChoices(gymnasium.Env):
@@ -88,7 +66,6 @@ class TwoChoices(gymnasium.Env):
         return self.s, reward, terminated, False, {}
 
 
-for _id, _cls, _steps in (("WindyGridworld-v0", WindyGridworld, 200), ("LyingGridworld-v0", LyingGridworld, 200),
-                          ("TwoChoices-v0", TwoChoices, None)):
+for _id, _cls, _steps in (("LyingGridworld-v0", LyingGridworld, 200), ("TwoChoices-v0", TwoChoices, None)):
     if _id not in gymnasium.registry:
         gymnasium.register(id=_id, entry_point=_cls, max_episode_steps=_steps)

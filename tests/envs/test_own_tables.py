@@ -48,7 +48,8 @@ def test_a_table_that_lies_names_the_first_difference_and_trains_on_the_host(cap
     [notice] = [r.getMessage() for r in caplog.records]
     state, action = (int(v) for v in re.search(r"P\[(\d+)\]\[(\d+)\]", notice).groups())
     assert state % own_envs.COLS == 6, "the wind the table forgot is in column 6"
-    assert own_envs.windy_move(state, action) != own_envs.windy_move(state, action, own_envs.LyingGridworld.table_wind)
+    still_air = own_envs.WIND[:6] + [0] + own_envs.WIND[7:]
+    assert own_envs.windy_move(state, action) != own_envs.windy_move(state, action, still_air)
     assert "trains through the host loop" in notice and notice.count(". ") == 0
 
 

@@ -137,14 +137,20 @@ def _lists(outcomes, next_state: int, reward: float, terminated: bool) -> bool:
                for prob, nxt, r, t in outcomes)
 
 
+def _absorbing(outcomes, s: int) -> bool:
+    """Whether `P[s][a]` is a terminal state's self-loop (toy text's goal and holes)."""
+    return all(bool(term) and nxt == s for _, nxt, _, term in outcomes)
+
+
 def check_table(gym_env, P, initial: np.ndarray, seed: int = 0, steps: int = CHECK_STEPS) -> str | None:
     """None when `P` agrees with the env's own `step` on sampled transitions, else one sentence
     naming the first (state, action) where they differ.
 
     Every outcome `step` gives must be one `P[s][a]` lists (same next state, reward and
     termination) and every reset state must have start probability > 0. An env with a toy-text
-    `s` attribute is put in each state in turn (every (s, a) is tried); any other is walked from
-    its resets with random actions.
+    `s` attribute is put in each state in turn (every (s, a) is tried, but for the absorbing
+    self-loops of terminal states, which no episode steps from); any other is walked from its
+    resets with random actions.
     """
     inner = gym_env.unwrapped
     n_states, n_actions = int(gym_env.observation_space.n), int(gym_env.action_space.n)
@@ -156,6 +162,8 @@ def check_table(gym_env, P, initial: np.ndarray, seed: int = 0, steps: int = CHE
     for t in range(min(steps, repeats * len(pairs)) if placeable else steps):
         if placeable:
             s, a = (int(v) for v in pairs[t % len(pairs)])
+            if _absorbing(P[s][a], s):
+                continue
             inner.s = s
         else:
             if state is None:
