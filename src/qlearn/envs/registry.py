@@ -130,11 +130,18 @@ def _unknown_id(env_id: str) -> QlearnError:
 
 
 def make(env_id_or_env, **kwargs):
-    """A native env for the toy-text and classic-control ids (and old aliases), else a `HostEnv`.
+    """A native env for the toy-text, classic-control and algorithmic ids (and old aliases), else a `HostEnv`.
+
+    A Gymnasium env (an id or an object) with Discrete spaces and a toy-text `P` table is compiled
+    from its table when the table matches its own `step` (`qlearn.envs.tabular_table`); one whose
+    table disagrees trains through the host loop, after a one-sentence notice.
 
     Args:
-        env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), an old id (`"Taxi-v3"`, which
-            resolves with a one-line notice), a `gymnasium.Env`, or an env `make` already returned.
+        env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), gym's algorithmic ids
+            (`"Copy-v0"`), an old id (`"Taxi-v3"`, which resolves with a one-line notice),
+            `"module:EnvId"` (imports `module`, which registers `EnvId` with Gymnasium or
+            `qlearn.envs.register`, then makes it), a `gymnasium.Env`, or an env `make` already
+            returned.
         **kwargs: the env's options (`is_rainy=True`, `map_name="8x8"`, `max_episode_steps=50`);
             for host envs they go to `gymnasium.make`.
     """
