@@ -18,7 +18,13 @@ def gymnasium_env(loaded, render_mode: str):
     """Gymnasium's env of the run's id and options, rendering in `render_mode`."""
     import gymnasium
 
+    from qlearn.envs.algorithmic import AlgorithmicEnv
+
     spec = loaded.env.spec
+    if isinstance(loaded.env, AlgorithmicEnv):  # gym's algorithmic tasks: qlearn's own Gymnasium face
+        from qlearn.envs import to_gymnasium
+
+        return to_gymnasium(loaded.env, render_mode=render_mode)
     try:
         return gymnasium.make(spec.id, render_mode=render_mode, **spec.kwargs)
     except gymnasium.error.DependencyNotInstalled as error:

@@ -60,3 +60,12 @@ def test_the_cli_trains_a_module_id_and_refuses_a_bad_one(tmp_path):
                              env=env, timeout=300, cwd=tmp_path)
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert "registers no env 'NoSuchEnv-v0'" in refused.stderr
+
+
+def test_watch_plays_an_algorithmic_run_with_gyms_tape(tmp_path):
+    from qlearn.watch import play
+
+    qlearn.run(TrainConfig(env="Copy-v0", episodes=20, seeds=1, eval_episodes=5), out=tmp_path / "copy", progress=False)
+    frames = []
+    summary = play(tmp_path / "copy", delay=0, show=frames.append)
+    assert any("Observation Tape    : " in frame for frame in frames) and len(summary["episodes"]) == 1
