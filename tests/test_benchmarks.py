@@ -152,3 +152,25 @@ def test_overhead_rejects_unknown_peers_and_fractions():
     assert done.returncode == 2 and "--mabwiser-fraction 0.0 outside (0, 1]" in done.stderr
     done = run_benchmark("overhead.py", "--jobs", "dqn", "--sb3-seeds", "0")
     assert done.returncode == 2 and "--sb3-seeds 0 < 1" in done.stderr
+
+
+@pytest.mark.slow
+def test_own_table_speed_quick():
+    """The P-table benchmark compiles FrozenLake's own table, runs the host loop beside it, reports the optimum."""
+    done = run_benchmark("own_table_speed.py", "--quick", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    r = json.loads(done.stdout)
+    assert r["seeds"] == 4 and r["episodes"] == 100 and r["ratio"] > 0 and isinstance(r["pass"], bool)
+    for side in ("compiled", "host"):
+        assert r[side]["env_steps"] > 4 * 100 and r[side]["seconds"] > 0
+    assert 0 < r["optimum_mean_return"] <= 1 and 0 < r["optimum_success_rate"] <= 1
+
+
+@pytest.mark.slow
+def test_algorithmic_tabular_quick():
+    """The algorithmic-tasks table runs Copy with and without a history and reports each row."""
+    done = run_benchmark("algorithmic_tabular.py", "--quick", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = json.loads(done.stdout)["rows"]
+    assert [(row["task"], row["k"], row["n_states"]) for row in rows] == [("Copy-v0", 0, 6), ("Copy-v0", 1, 126)]
+    assert all(0 <= row["seeds_solved"] <= 4 and row["median_min_length"] >= 2 for row in rows)
