@@ -86,3 +86,12 @@ def test_a_bad_module_or_id_is_one_sentence(name, phrase):
     with pytest.raises(QlearnError, match=phrase) as refused:
         qlearn.make(name)
     assert str(refused.value).count(". ") == 0 and "\n" not in str(refused.value)
+
+
+def test_a_p_that_is_no_table_falls_back_to_the_host_loop(caplog):
+    gym_env = own_envs.TwoChoices()
+    gym_env.P = {0: "not a table"}
+    with caplog.at_level(logging.WARNING, logger="qlearn"):
+        env = qlearn.make(gym_env)
+    assert isinstance(env, HostEnv)
+    assert "has 1 states in P but 3 observations" in caplog.records[0].getMessage()

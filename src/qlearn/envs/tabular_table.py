@@ -10,6 +10,7 @@ that disagrees is named in one sentence and the env trains through the host loop
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import numbers
 
@@ -182,7 +183,7 @@ def check_table(gym_env, P, initial: np.ndarray, seed: int = 0, steps: int = CHE
 
 def from_gymnasium(gym_env, env_id: str | None = None, kwargs: dict | None = None):
     """`gym_env` compiled to a native `TabularEnv` when its `P` table checks out, else `None`
-    (after a one-sentence notice when the table disagrees with the env's own `step`).
+    (after a one-sentence notice when the table is malformed or disagrees with the env's own `step`).
 
     Args:
         gym_env: a Gymnasium env with `has_table(gym_env)`.
@@ -193,21 +194,17 @@ def from_gymnasium(gym_env, env_id: str | None = None, kwargs: dict | None = Non
     registered = gym_env.spec
     env_id = env_id or (registered.id if registered is not None else type(inner).__name__)
     where = f"{env_id}'s table"
-    check_P(inner.P, n_states, n_actions, where)
-    initial = _check_initial(start_distribution(gym_env, n_states), n_states, where)
-    mismatch = check_table(gym_env, inner.P, initial)
+    try:
+        check_P(inner.P, n_states, n_actions, where)
+        initial = _check_initial(start_distribution(gym_env, n_states), n_states, where)
+        mismatch = check_table(gym_env, inner.P, initial)
+    except QlearnError as malformed:  # a `P` that is no toy-text table: the env itself may still be fine
+        mismatch = str(malformed)
     if mismatch is not None:
-        logger.warning("qlearn: %s's P table does not match its step, so it trains through the host loop: %s", env_id, mismatch)
+        logger.warning("qlearn: %s trains through the host loop, not compiled from its P table: %s", env_id, mismatch)
         return None
     max_steps = registered.max_episode_steps if registered is not None else None
     env = tabular_env(inner.P, initial, max_steps, env_id=env_id,
                       kwargs=dict(registered.kwargs if kwargs is None and registered is not None else kwargs or {}))
-    env.spec = _with_threshold(env.spec, registered)
+    env.spec = dataclasses.replace(env.spec, reward_threshold=registered.reward_threshold if registered else None)
     return env
-
-
-def _with_threshold(spec: EnvSpec, registered) -> EnvSpec:
-    import dataclasses
-
-    threshold = registered.reward_threshold if registered is not None else None
-    return dataclasses.replace(spec, reward_threshold=threshold)
