@@ -62,6 +62,7 @@ def test_the_cli_trains_a_module_id_and_refuses_a_bad_one(tmp_path):
     assert "registers no env 'NoSuchEnv-v0'" in refused.stderr
 
 
+@pytest.mark.slow
 def test_watch_plays_an_algorithmic_run_with_gyms_tape(tmp_path):
     from qlearn.watch import play
 
@@ -69,3 +70,24 @@ def test_watch_plays_an_algorithmic_run_with_gyms_tape(tmp_path):
     frames = []
     summary = play(tmp_path / "copy", delay=0, show=frames.append)
     assert any("Observation Tape    : " in frame for frame in frames) and len(summary["episodes"]) == 1
+
+
+@pytest.mark.slow
+def test_an_algorithmic_run_resumes_to_the_uninterrupted_numbers(tmp_path):
+    """The curriculum lives in the env state, so the checkpoint carries it."""
+    config = dict(env="Copy-v0", episodes=300, seeds=2, eval_episodes=5, chunk_steps=256, alpha=0.05, gamma=0.5,
+                  initial_q=1.0, epsilon=0.1, epsilon_decay=0.99)
+    calls = []
+
+    def interrupt_after_one(result):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(RunInterrupted):
+        qlearn.run(TrainConfig(**config), out=tmp_path / "cut", progress=False, on_chunk=interrupt_after_one)
+    resumed = qlearn.run(resume=tmp_path / "cut", progress=False)
+    whole = qlearn.run(TrainConfig(**config), out=tmp_path / "whole", progress=False)
+    for name in ("metrics.csv", "qtable.npy"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+    assert resumed.summary.to_dict()["eval"] == whole.summary.to_dict()["eval"]
