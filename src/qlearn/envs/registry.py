@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+from importlib import import_module
 import inspect
 import logging
 from typing import Any, Callable, NamedTuple
@@ -17,6 +18,10 @@ import gymnasium
 from gymnasium.utils import seeding
 
 from qlearn.envs.acrobot import Acrobot
+from qlearn.envs.algorithmic.gymnasium_face import AlgorithmicGymnasiumEnv
+from qlearn.envs.algorithmic.registration import REGISTERED_STEPS, constructor as algorithmic_constructor
+from qlearn.envs.algorithmic.tape import AlgorithmicEnv
+from qlearn.envs.algorithmic.tasks import TASKS
 from qlearn.envs.cartpole import CartPole
 from qlearn.envs.cliff_walking import CliffWalking
 from qlearn.envs.core import NativeEnv, TabularEnv
@@ -24,6 +29,7 @@ from qlearn.envs.frozen_lake import FrozenLake
 from qlearn.envs.gymnasium import HostEnv, NativeGymnasiumEnv
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
+from qlearn.envs.tabular_table import from_gymnasium as compiled_from_table, has_table
 from qlearn.envs.taxi import Taxi
 from qlearn.errors import QlearnError
 
@@ -50,6 +56,9 @@ NATIVE = {
     "Acrobot-v1": _Native(Acrobot, {}, 500, -100.0),
     "Pendulum-v1": _Native(Pendulum, {}, 200, None),
 }
+# gym 0.19's algorithmic tasks (removed from gym in 0.20, never in Gymnasium): native only.
+NATIVE.update({task_id: _Native(algorithmic_constructor(task_id), {}, REGISTERED_STEPS, task.reward_threshold)
+               for task_id, task in TASKS.items()})
 # Ids from older Gymnasium / Gym releases (and the book) and the id that replaced each.
 ALIASES = {
     "Taxi-v2": "Taxi-v4",
@@ -58,6 +67,27 @@ ALIASES = {
     "FrozenLake-v0": "FrozenLake-v1",
     "FrozenLake8x8-v0": "FrozenLake8x8-v1",
 }
+
+
+def register(env_id: str, constructor: Callable[..., NativeEnv], *, max_episode_steps: int | None = None,
+             reward_threshold: float | None = None, kwargs: dict[str, Any] | None = None) -> None:
+    """Register a native env of your own, so `make(env_id)` builds it; a module that calls this when
+    imported is named on the command line as `module:env_id`.
+
+    Args:
+        env_id: the id, without a colon (`"Corridor-v0"`).
+        constructor: builds the env from keyword options; it takes `max_episode_steps`, which
+            `make` passes (`max_episode_steps` below unless the caller gives one).
+        max_episode_steps, reward_threshold, kwargs: as in `gymnasium.register`.
+    """
+    if not isinstance(env_id, str) or not env_id or ":" in env_id:
+        raise QlearnError(f"register got env_id={env_id!r}; give an id without a colon, such as 'Corridor-v0'.")
+    if not callable(constructor) or "max_episode_steps" not in _allowed_kwargs(constructor):
+        raise QlearnError(f"register({env_id!r}) got {constructor!r}; give a callable that takes max_episode_steps "
+                          "(and the env's other options) and returns a qlearn.envs.NativeEnv.")
+    if env_id in NATIVE and NATIVE[env_id].constructor is not constructor:
+        raise QlearnError(f"{env_id!r} is already a native env id; register yours under another id.")
+    NATIVE[env_id] = _Native(constructor, dict(kwargs or {}), max_episode_steps, reward_threshold)
 
 
 def native_ids() -> tuple[str, ...]:
@@ -100,11 +130,18 @@ def _unknown_id(env_id: str) -> QlearnError:
 
 
 def make(env_id_or_env, **kwargs):
-    """A native env for the toy-text and classic-control ids (and old aliases), else a `HostEnv`.
+    """A native env for the toy-text, classic-control and algorithmic ids (and old aliases), else a `HostEnv`.
+
+    A Gymnasium env (an id or an object) with Discrete spaces and a toy-text `P` table is compiled
+    from its table when the table matches its own `step` (`qlearn.envs.tabular_table`); one whose
+    table disagrees trains through the host loop, after a one-sentence notice.
 
     Args:
-        env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), an old id (`"Taxi-v3"`, which
-            resolves with a one-line notice), a `gymnasium.Env`, or an env `make` already returned.
+        env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), gym's algorithmic ids
+            (`"Copy-v0"`), an old id (`"Taxi-v3"`, which resolves with a one-line notice),
+            `"module:EnvId"` (imports `module`, which registers `EnvId` with Gymnasium or
+            `qlearn.envs.register`, then makes it), a `gymnasium.Env`, or an env `make` already
+            returned.
         **kwargs: the env's options (`is_rainy=True`, `map_name="8x8"`, `max_episode_steps=50`);
             for host envs they go to `gymnasium.make`.
     """
@@ -112,7 +149,7 @@ def make(env_id_or_env, **kwargs):
     if isinstance(env, (NativeEnv, HostEnv, gymnasium.Env)):
         if kwargs:
             raise QlearnError(f"make got an env object and the options {sorted(kwargs)}; options only go with an id such as make('Taxi-v4', is_rainy=True).")
-        return HostEnv(env) if isinstance(env, gymnasium.Env) else env
+        return from_gymnasium_env(env) if isinstance(env, gymnasium.Env) else env
     if not isinstance(env, str):
         raise QlearnError(f"make got {type(env).__name__}; give an env id such as 'Taxi-v4' or a gymnasium.Env.")
     if env in ALIASES:
@@ -120,9 +157,47 @@ def make(env_id_or_env, **kwargs):
         env = ALIASES[env]
     if env in NATIVE:
         return _make_native(env, kwargs)
+    if ":" in env:
+        env_id = _import_registering(env)
+        if env_id in NATIVE:  # a native env of the user's own (`register`)
+            native = _make_native(env_id, kwargs)
+            native.spec = dataclasses.replace(native.spec, id=env)
+            return native
+        return from_gymnasium_env(gymnasium.make(env_id, **kwargs), env, kwargs)
     if env in gymnasium.registry:
-        return HostEnv(gymnasium.make(env, **kwargs))
+        return from_gymnasium_env(gymnasium.make(env, **kwargs))
     raise _unknown_id(env)
+
+
+def _import_registering(module_and_id: str) -> str:
+    """Import the module of `"module:EnvId"` (which registers `EnvId` with Gymnasium): the `EnvId`."""
+    module, _, env_id = module_and_id.partition(":")
+    try:
+        import_module(module)
+    except Exception as exc:  # any failure inside a user's module is theirs to see, in one line
+        raise QlearnError(f"{module_and_id!r}: importing the module {module!r} failed ({type(exc).__name__}: {exc}); "
+                          "check that it is installed or on PYTHONPATH and imports on its own.") from None
+    if env_id not in gymnasium.registry and env_id not in NATIVE:
+        close = difflib.get_close_matches(env_id, [*gymnasium.registry, *NATIVE], n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(repr(f'{module}:{c}') for c in close)}?" if close else \
+            "it must call gymnasium.register(id=..., entry_point=...) or qlearn.envs.register when imported."
+        raise QlearnError(f"{module_and_id!r}: the module {module!r} imported but registers no env {env_id!r} (with Gymnasium or "
+                          f"qlearn.envs.register); {hint}")
+    return env_id
+
+
+def from_gymnasium_env(gym_env: gymnasium.Env, env_id: str | None = None, kwargs: dict | None = None):
+    """A Gymnasium env as qlearn trains it: compiled from its toy-text `P` table when it has one that
+    matches its own step (`tabular_table.from_gymnasium`), else a `HostEnv`; `env_id` (a
+    `module:EnvId` string) is what the spec and a run's record call it."""
+    if has_table(gym_env):
+        compiled = compiled_from_table(gym_env, env_id, kwargs)
+        if compiled is not None:
+            return compiled
+    host = HostEnv(gym_env)
+    if env_id is not None:
+        host.spec = dataclasses.replace(host.spec, id=env_id, kwargs=dict(kwargs or {}))
+    return host
 
 
 def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
@@ -142,6 +217,8 @@ def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, se
     started the next episode. Classic-control envs come back as `gymnasium.make(env.spec.id,
     **env.spec.kwargs)`, which has the same dynamics but cannot take other params.
     """
+    if isinstance(env, AlgorithmicEnv):  # gym's Tuple actions and text render
+        return AlgorithmicGymnasiumEnv(env, params=params, render_mode=render_mode, seed=seed)
     if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
         if params is not None:
             raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "
