@@ -142,7 +142,7 @@ def prepare(url, admin, pool_size):
 @contextlib.contextmanager
 def service(db, args, env, pool):
     """A `qlearn serve` on `db` with an experiment and its pre-made decisions; yields (url, admin key)."""
-    from qlearn.serve import operations
+    from qlearn.serve import key_store
     from qlearn.serve.database import Database
     from qlearn.serve.pgtemp import free_port
     from qlearn.serve.schema import migrate
@@ -150,7 +150,7 @@ def service(db, args, env, pool):
     database = Database(db)
     migrate(database)
     with database.transaction():
-        admin = operations.create_key(database, None, "admin")["key"]
+        admin = key_store.create_key(database, None, "admin")["key"]
     database.close()
     port = free_port()
     url = f"http://127.0.0.1:{port}"

@@ -46,7 +46,7 @@ def db_url(request, tmp_path):
 
 
 def make_key(url: str, role: str, experiment: str | None = None, rate_limit: float | None = None) -> str:
-    from qlearn.serve import operations
+    from qlearn.serve import key_store
     from qlearn.serve.database import Database
     from qlearn.serve.schema import migrate
 
@@ -54,7 +54,7 @@ def make_key(url: str, role: str, experiment: str | None = None, rate_limit: flo
     try:
         migrate(db)
         with db.transaction():
-            return operations.create_key(db, None, role, experiment, rate_limit)["key"]
+            return key_store.create_key(db, None, role, experiment, rate_limit)["key"]
     finally:
         db.close()
 

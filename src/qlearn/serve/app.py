@@ -25,8 +25,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from qlearn.errors import QlearnError
-from qlearn.serve import operations
-from qlearn.serve.experiments import parse_config
+from qlearn.serve import key_store, operations
+from qlearn.serve.experiments import CONTEXT_LIMIT, DECISION_ID, parse_config
 from qlearn.serve.keys import RateLimiter, Refused, authorize, bearer, key_hash
 from qlearn.serve.metrics import Metrics, Middleware
 from qlearn.serve.service import Service
@@ -38,7 +38,9 @@ HOT_PATHS = ("/v1/experiments/{name}/decisions", "/v1/decisions/{decision_id}/re
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    """Strict types: a JSON string or boolean is never coerced into a number (nor a number into a string)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class ExperimentBody(Strict):
@@ -62,9 +64,11 @@ class ExperimentBody(Strict):
 
 
 class DecisionBody(Strict):
-    context: Optional[dict[str, float]] = Field(default=None, description="Feature name to number.")
-    decision_id: Optional[str] = Field(default=None, min_length=1, max_length=200,
-                                       description="Your id; the same id again returns the same answer.")
+    context: Optional[dict[str, float]] = Field(default=None, description="Feature name to number, each within "
+                                                f"+-{CONTEXT_LIMIT:g}.")
+    decision_id: Optional[str] = Field(default=None, pattern=DECISION_ID, description="Your id (1 to 200 letters, "
+                                       "digits, '.', '_', '~' or '-', starting with a letter or digit: what the "
+                                       "reward URL carries as is); the same id again returns the same answer.")
 
 
 class BatchBody(Strict):
@@ -78,7 +82,9 @@ class RewardBody(Strict):
 class KeyBody(Strict):
     role: str = Field(description="admin, writer or reader.")
     experiment: Optional[str] = Field(default=None, description="Bind the key to this experiment only.")
-    rate_limit: Optional[float] = Field(default=None, description="Requests a second (default: the server's).")
+    rate_limit: Optional[float] = Field(default=None, description="Requests a second, above 0 (default: the server's).")
+    expires_in_seconds: Optional[float] = Field(default=None, description="The key stops working this many seconds "
+                                                "from now (default: never).")
 
 
 def _sentence(error: dict) -> str:
@@ -118,6 +124,8 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     metrics = Metrics(service, max_body)
 
     async def allowed(request: Request, needed: str, experiment: str | None = None, cost: int = 1):
+        """The key's info if it has the role `needed` for `experiment` (None: whatever the key is
+        bound to; the key endpoints check the scope themselves), within its rate limit."""
         hashed = key_hash(bearer(request.headers.get("authorization")))
         info = await service.key_info(hashed)
         authorize(info, needed, experiment if experiment is not None else getattr(info, "experiment", None))
@@ -142,9 +150,20 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
                    405: f"{request.method} is not allowed on {request.url.path}; see /docs."}
         return JSONResponse({"error": message.get(error.status_code, str(error.detail))}, error.status_code)
 
-    @app.get("/healthz", tags=["operations"])
+    @app.get("/healthz", tags=["operations"], summary="Whether the database answers (503 if not)")
     async def healthz():
-        return {"status": "ok"}
+        return await _health(service)
+
+    @app.get("/readyz", tags=["operations"], summary="Whether the database answers and every active experiment is warm")
+    async def readyz():
+        answer = await _health(service)
+        if answer.status_code != 200:
+            return answer
+        warming = service.warming()
+        if warming:
+            return JSONResponse({"status": "warming", "database": "reachable", "warming": warming}, 503,
+                                headers={"Retry-After": "1"})
+        return JSONResponse({"status": "ready", "database": "reachable"})
 
     @app.get("/metrics", tags=["operations"], response_class=PlainTextResponse)
     async def prometheus():
@@ -155,23 +174,35 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         await allowed(request, "admin", body.name)
         given = body.model_dump(exclude_unset=True)
         config = parse_config({k: v for k, v in given.items() if v is not None or k == "default_reward"})
-        return await service.submit("call", operations.create_experiment, config)
+        created = await service.submit("call", operations.create_experiment, config)
+        await service.until_warm(config.name)  # compiled on the warming thread; nothing else waits
+        return created
 
     @app.get("/v1/experiments", tags=["experiments"])
     async def list_experiments(request: Request):
         info = await allowed(request, "reader")
         return {"experiments": await service.submit("call", operations.list_experiments, info.experiment)}
 
+    async def off_thread(function, *args):
+        """`function(*args)` on the statistics pool: neither the event loop nor the database thread waits."""
+        import asyncio
+
+        return await asyncio.get_running_loop().run_in_executor(service.stats_pool, function, *args)
+
     @app.get("/v1/experiments/{name}", tags=["experiments"])
     async def show_experiment(name: str, request: Request):
         await allowed(request, "reader", name)
-        return await service.submit("call", operations.show_experiment, name)
+        return await off_thread(operations.describe, await service.submit("call", operations.experiment_numbers, name))
 
     for action in ("pause", "resume", "stop"):
         def change(action=action):
             async def endpoint(name: str, request: Request):
                 await allowed(request, "admin", name)
-                return await service.submit("call", operations.change_status, name, action)
+                report = None
+                if action == "stop":
+                    numbers = await service.submit("call", operations.experiment_numbers, name)
+                    report = await off_thread(operations.stop_report, numbers)
+                return await service.submit("call", operations.change_status, name, action, report)
             endpoint.__name__ = f"{action}_experiment"
             return endpoint
         app.post(f"/v1/experiments/{{name}}/{action}", tags=["experiments"],
@@ -191,7 +222,8 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     async def decide_batch(name: str, body: BatchBody, request: Request):
         await allowed(request, "writer", name, cost=len(body.decisions))
         requests = [(d.decision_id, d.context) for d in body.decisions]
-        return {"decisions": await service.submit("decide", name, requests)}
+        # Ready bytes: FastAPI's jsonable_encoder took tens of ms for 1,000 answers, on the event loop.
+        return json_response({"decisions": await service.submit("decide", name, requests)})
 
     @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
     async def reward(decision_id: str, request: Request):
@@ -206,21 +238,59 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
             raise Refused(422, f"format {format!r} is not one of csv, parquet.")
         columns, rows = await service.submit("call", operations.log_rows, name, rewarded)
         if format == "csv":
-            return Response(operations.to_csv(columns, rows), media_type="text/csv")
+            return Response(await off_thread(operations.to_csv, columns, rows), media_type="text/csv")
         try:
-            return Response(operations.to_parquet(columns, rows), media_type="application/vnd.apache.parquet")
+            return Response(await off_thread(operations.to_parquet, columns, rows),
+                            media_type="application/vnd.apache.parquet")
         except ImportError:
             raise Refused(422, "format parquet needs pyarrow on the server; ask for format=csv.") from None
 
+    # Keys: an admin bound to an experiment creates, lists, revokes and rotates only keys bound to
+    # that experiment (key_store decides), so no key can make one that opens more than it does.
     @app.post("/v1/keys", status_code=201, tags=["keys"])
     async def create_key(body: KeyBody, request: Request):
-        await allowed(request, "admin", body.experiment)
-        return await service.submit("call", operations.create_key, body.role, body.experiment, body.rate_limit)
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.create_key, body.role, body.experiment, body.rate_limit,
+                                    body.expires_in_seconds, admin)
+
+    @app.get("/v1/keys", tags=["keys"])
+    async def list_keys(request: Request, revoked: bool = False):
+        admin = await allowed(request, "admin")
+        return {"keys": await service.submit("call", key_store.list_keys, admin, revoked)}
+
+    @app.delete("/v1/keys/{key_id}", tags=["keys"])
+    async def revoke_key(key_id: str, request: Request):
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.revoke_key, key_id, admin)
+
+    @app.post("/v1/keys/{key_id}/rotate", status_code=201, tags=["keys"])
+    async def rotate_key(key_id: str, request: Request):
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.rotate_key, key_id, admin)
 
     # Starlette tries routes in order, and FastAPI put its /docs routes first: the hot ones go first.
     app.router.routes.sort(key=lambda route: getattr(route, "path", "") not in HOT_PATHS)
     app.add_middleware(Middleware, metrics=metrics)
     return app
+
+
+HEALTH_TIMEOUT = 2.0  # seconds the database thread has to answer /healthz
+
+
+async def _health(service: Service) -> JSONResponse:
+    """200 when the database thread answers a `SELECT 1` within HEALTH_TIMEOUT, else 503 saying why."""
+    import asyncio
+
+    try:
+        await asyncio.wait_for(service.submit("call", operations.ping), HEALTH_TIMEOUT)
+    except Refused as refusal:
+        return JSONResponse({"status": "unavailable", "database": "unreachable", "error": str(refusal)}, 503,
+                            headers=refusal.headers)
+    except asyncio.TimeoutError:
+        return JSONResponse({"status": "unavailable", "database": "not answering",
+                             "error": f"the database thread did not answer within {HEALTH_TIMEOUT:g} s (the "
+                                      f"database is slow or stuck)."}, 503, headers={"Retry-After": "1"})
+    return JSONResponse({"status": "ok", "database": "reachable"})
 
 
 def json_response(content, status: int = 200) -> Response:

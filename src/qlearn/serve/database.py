@@ -11,6 +11,11 @@ request is answered only after its transaction commits, so a 2xx answer is on di
 - PostgreSQL commits with its defaults (`synchronous_commit=on`, the WAL flushed at commit).
 
 A connection belongs to the thread that opened it (the service's one database thread).
+
+`is_outage(error)` tells a database that cannot be used now (PostgreSQL gone or restarting, an
+SQLite file read-only, the disk full, the lock held too long) from a bad statement: the service
+answers the first with 503 and reconnects, and `storage_sentence` turns it into one sentence for
+the CLI.
 """
 
 from __future__ import annotations
@@ -23,6 +28,9 @@ from pathlib import Path
 from qlearn.errors import QlearnError
 
 DEFAULT_SQLITE = "qlearn-serve.sqlite"
+CONNECT_TIMEOUT = 3  # seconds; a reconnecting server retries rather than waits long on one try
+# SQLite's operational errors that mean "not now" rather than "wrong statement".
+SQLITE_OUTAGES = ("readonly", "read-only", "disk", "locked", "unable to open", "full", "i/o")
 
 
 def parse_url(url: str | None) -> tuple[str, str]:
@@ -70,10 +78,9 @@ class Database:
             raise QlearnError("PostgreSQL needs the psycopg driver; install it with pip install 'qlearn[serve]'.") \
                 from None
         try:
-            return psycopg.connect(url, autocommit=False, connect_timeout=10)
+            return psycopg.connect(url, autocommit=False, connect_timeout=CONNECT_TIMEOUT)
         except psycopg.OperationalError as error:
-            first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-            raise QlearnError(f"cannot connect to PostgreSQL at {_redact(url)}: {first}.") from None
+            raise QlearnError(f"cannot connect to PostgreSQL at {_redact(url)}: {first_line(error)}.") from None
 
     def _sql(self, statement: str) -> str:
         return statement.replace("?", "%s") if self.dialect == "postgresql" else statement
@@ -138,6 +145,38 @@ class Database:
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self.connection.close()
+
+
+def first_line(error: BaseException) -> str:
+    """An error's first line without its trailing full stop, or its type's name when it says nothing."""
+    text = str(error).strip()
+    return text.splitlines()[0].rstrip(".") if text else type(error).__name__
+
+
+def is_outage(error: BaseException) -> bool:
+    """Whether `error` says the database cannot be used now (unreachable, restarting, read-only,
+    full, locked), as opposed to a bug in a statement."""
+    if isinstance(error, QlearnError) and str(error).startswith("cannot connect to PostgreSQL"):
+        return True
+    if isinstance(error, sqlite3.OperationalError):
+        text = str(error).lower()
+        return any(word in text for word in SQLITE_OUTAGES)
+    module = type(error).__module__ or ""
+    if module.startswith("psycopg"):
+        import psycopg
+
+        return isinstance(error, (psycopg.OperationalError, psycopg.InterfaceError)) or \
+            type(error).__name__ in ("ReadOnlySqlTransaction", "AdminShutdown", "CannotConnectNow")
+    return False
+
+
+def storage_sentence(error: BaseException, url: str | None) -> str:
+    """One sentence for a database error met outside the server (the CLI's key commands)."""
+    where = _redact(url or DEFAULT_SQLITE)
+    if isinstance(error, QlearnError):
+        return str(error)
+    return (f"the database {where} cannot be used now ({first_line(error)}); check that it is running, "
+            f"reachable and writable, with free disk space, then retry.")
 
 
 def placeholders(count: int) -> str:

@@ -3,10 +3,17 @@
 `parse_config(body)` checks a creation request and returns an `ExperimentConfig`, or raises a
 `Refused(422, ...)` naming the one thing wrong. The config is stored as JSON and never changes;
 only the status (active, paused, stopped) does.
+
+The limits keep every number inside what the strategies' float32 state holds exactly enough: a
+context value within +-CONTEXT_LIMIT (LinUCB adds x x^T per reward: 1e12 a step, far from
+float32's 3e38 after billions), a reward within +-REWARD_LIMIT (its square summed likewise), at
+most MAX_ARMS arms and MAX_FEATURES features. Types are strict: a string or a boolean is never a
+number here.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import math
@@ -19,7 +26,14 @@ REWARD_KINDS = ("clicks", "number")
 STATUSES = ("active", "paused", "stopped")
 CONTEXTUAL = ("linucb", "linear-thompson")
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+DECISION_ID = r"^[A-Za-z0-9][A-Za-z0-9._~-]{0,199}$"  # URL-unreserved characters: the reward URL carries it as is
 DEFAULT_WAIT_SECONDS = 3600.0
+MAX_WAIT_SECONDS = 366 * 86400.0
+CONTEXT_LIMIT = 1e6
+REWARD_LIMIT = 1e9
+MAX_ARMS = 1000
+MAX_FEATURES = 64
+MAX_BURN_IN = 10**9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,17 +101,28 @@ def _refuse(message: str):
     raise Refused(422, message)
 
 
-def _finite(value, what: str) -> float:
+def _finite(value, what: str, limit: float = math.inf) -> float:
+    """`value` as a float if it is a number (not a string or boolean), finite and within +-limit."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _refuse(f"{what} must be a finite number, got {value!r}.")
+        _refuse(f"{what} must be a finite number, got {_short(value)}.")
+    if abs(value) > limit:
+        _refuse(f"{what} must lie within +-{limit:g}, got {value:g}; rescale it (e.g. to thousands or a log).")
     return float(value)
 
 
-def _names(values, what: str) -> tuple[str, ...]:
-    if not isinstance(values, list) or not all(isinstance(v, (str, int)) and not isinstance(v, bool) for v in values):
-        _refuse(f"{what} must be a list of ids (strings), got {values!r}.")
-    names = tuple(str(v) for v in values)
-    duplicated = sorted({n for n in names if names.count(n) > 1})
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _names(values, what: str, most: int) -> tuple[str, ...]:
+    """Unique ids, 1 to 200 characters each, at most `most` of them (checked in linear time)."""
+    if not isinstance(values, list) or not all(isinstance(v, str) for v in values):
+        _refuse(f"{what} must be a list of ids (strings), got {_short(values)}.")
+    if len(values) > most:
+        _refuse(f"{what} has {len(values):,} ids; the limit is {most:,}.")
+    names = tuple(values)
+    duplicated = [n for n, count in collections.Counter(names).items() if count > 1]
     if duplicated:
         _refuse(f"{what} name {duplicated[0]!r} more than once; each must be unique.")
     if any(not n or len(n) > 200 for n in names):
@@ -140,10 +165,10 @@ def parse_config(body: dict) -> ExperimentConfig:
     name = body["name"]
     if not isinstance(name, str) or not NAME.match(name):
         _refuse(f"name {name!r} must be 1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit.")
-    arms = _names(body["arms"], "arms")
+    arms = _names(body["arms"], "arms", MAX_ARMS)
     if len(arms) < 2:
         _refuse(f"an experiment needs at least 2 arms, got {len(arms)}.")
-    features = _names(body.get("features", []), "features")
+    features = _names(body.get("features", []), "features", MAX_FEATURES)
     strategy = _check_strategy(body["strategy"], features)
     kind = body.get("reward_kind", "clicks")
     if kind not in REWARD_KINDS:
@@ -152,7 +177,7 @@ def parse_config(body: dict) -> ExperimentConfig:
     if kind == "number":
         if "reward_range" not in body or not isinstance(body["reward_range"], list) or len(body["reward_range"]) != 2:
             _refuse("reward_kind number needs reward_range, [low, high].")
-        low, high = (_finite(v, "reward_range") for v in body["reward_range"])
+        low, high = (_finite(v, "reward_range", REWARD_LIMIT) for v in body["reward_range"])
         if not low < high:
             _refuse(f"reward_range [{low:g}, {high:g}] must have low below high.")
     from qlearn.bandits import strategies
@@ -162,18 +187,18 @@ def parse_config(body: dict) -> ExperimentConfig:
         _refuse(f"strategy {strategy} models click rates in [0, 1]; rewards in [{low:g}, {high:g}] need "
                 f"thompson-gaussian, ucb or epsilon-greedy.")
     wait = _finite(body.get("reward_wait_seconds", DEFAULT_WAIT_SECONDS), "reward_wait_seconds")
-    if wait <= 0:
-        _refuse(f"reward_wait_seconds must be above 0, got {wait:g}.")
+    if not 0 < wait <= MAX_WAIT_SECONDS:
+        _refuse(f"reward_wait_seconds must be above 0 and at most {MAX_WAIT_SECONDS:g} (366 days), got {wait:g}.")
     default = body.get("default_reward", 0.0 if kind == "clicks" else None)
     if default is not None:
         default = check_reward(_finite(default, "default_reward"), kind, (low, high))
     burn_in = body.get("burn_in", 0)
-    if isinstance(burn_in, bool) or not isinstance(burn_in, int) or burn_in < 0:
-        _refuse(f"burn_in must be a whole number of rewards >= 0, got {burn_in!r}.")
+    if isinstance(burn_in, bool) or not isinstance(burn_in, int) or not 0 <= burn_in <= MAX_BURN_IN:
+        _refuse(f"burn_in must be a whole number of rewards from 0 to {MAX_BURN_IN:,}, got {_short(burn_in)}.")
     mode = body.get("mode", "bandit")
     if mode not in MODES:
         _refuse(f"mode {mode!r} is not one of bandit, apprentice, ab.")
-    baseline = str(body.get("baseline", arms[0]))
+    baseline = body.get("baseline", arms[0])
     if baseline not in arms:
         _refuse(f"baseline {baseline!r} is not one of the arms ({', '.join(arms)}).")
     min_weight = _finite(body.get("min_weight", 0.0), "min_weight")
@@ -189,8 +214,8 @@ def parse_config(body: dict) -> ExperimentConfig:
 
 def check_reward(value: float, kind: str, reward_range: tuple[float, float]) -> float:
     """The reward if it fits the experiment's kind, else a 422 naming what is allowed."""
-    if not math.isfinite(value):
-        _refuse(f"a reward must be a finite number, got {value!r}.")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        _refuse(f"a reward must be a finite number, got {_short(value)}.")
     if kind == "clicks" and value not in (0.0, 1.0):
         _refuse(f"this experiment's rewards are clicks, 0 or 1; got {value:g}.")
     low, high = reward_range
@@ -211,4 +236,4 @@ def context_vector(config: ExperimentConfig, context) -> list[float]:
     if extra:
         allowed = ", ".join(config.features) or "none"
         _refuse(f"the context has feature {extra[0]!r}, which this experiment does not know (it knows {allowed}).")
-    return [_finite(context[f], f"context feature {f!r}") for f in config.features]
+    return [_finite(context[f], f"context feature {f!r}", CONTEXT_LIMIT) for f in config.features]

@@ -5,13 +5,17 @@ A slow password hash (bcrypt, scrypt) guards guessable human passwords; a 256-bi
 cannot be guessed, so one fast hash is enough and keeps the per-request check cheap.
 
 Roles nest: an admin may do everything, a writer decides, rewards and reads, a reader only
-reads statistics and logs. A key may be bound to one experiment; it then opens no other.
+reads statistics and logs. A key may be bound to one experiment; it then opens no other, and a
+bound admin manages only keys bound to that same experiment (it can never make an unbound one).
+Each key has a public id (the first 16 hex digits of its hash: listing and revoking name it, the
+secret itself is never shown again), an optional expiry, and a revocation time once revoked.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import secrets
 import threading
 import time
@@ -20,15 +24,22 @@ from qlearn.errors import QlearnError
 
 ROLES = ("reader", "writer", "admin")  # each includes the rights of those before it
 PREFIX = "qlk_"
+ID_LENGTH = 16  # hex digits of the hash that make a key's public id
+MAX_RATE_LIMIT = 1e6  # requests a second: far above what one process answers
+MAX_EXPIRY_SECONDS = 10 * 365.25 * 86400.0
 
 
 @dataclasses.dataclass(frozen=True)
 class KeyInfo:
-    """What a key may do: its role, the one experiment it is bound to (None: all) and its rate limit."""
+    """What a key may do: its role, the one experiment it is bound to (None: all), its rate limit,
+    and its public id, expiry and revocation (Unix seconds; None: never)."""
 
     role: str
     experiment: str | None = None
     rate_limit: float | None = None
+    id: str = ""
+    expires: float | None = None
+    revoked: float | None = None
 
 
 class Refused(QlearnError):
@@ -50,9 +61,36 @@ def key_hash(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()
 
 
+def key_id(hashed: str) -> str:
+    """A key's public id: the start of its hash (the secret cannot be recovered from it)."""
+    return hashed[:ID_LENGTH]
+
+
+def check_rate_limit(rate: float | None) -> float | None:
+    """A key's own rate limit: None (the server's) or a finite number of requests a second above 0."""
+    if rate is None:
+        return None
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) \
+            or not 0 < rate <= MAX_RATE_LIMIT:
+        raise Refused(422, f"rate_limit must be a number of requests a second above 0 and at most "
+                           f"{MAX_RATE_LIMIT:,.0f}, got {rate!r}; leave it out for the server's limit.")
+    return float(rate)
+
+
+def check_expiry(seconds: float | None) -> float | None:
+    """A key's lifetime in seconds from now: None (no expiry) or a finite number above 0, up to 10 years."""
+    if seconds is None:
+        return None
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds) \
+            or not 0 < seconds <= MAX_EXPIRY_SECONDS:
+        raise Refused(422, f"expires_in_seconds must be above 0 and at most ten years ({MAX_EXPIRY_SECONDS:,.0f}), "
+                           f"got {seconds!r}; leave it out for a key that does not expire.")
+    return float(seconds)
+
+
 def check_role(role: str) -> str:
     if role not in ROLES:
-        raise QlearnError(f"role {role!r} is not one of admin, writer, reader.")
+        raise Refused(422, f"role {role!r} is not one of admin, writer, reader.")
     return role
 
 
@@ -72,11 +110,30 @@ def authorize(info: KeyInfo | None, needed: str, experiment: str | None = None) 
     if info is None:
         raise Refused(401, "the API key is not known to this service; create one with qlearn serve keys create.",
                       {"WWW-Authenticate": "Bearer"})
+    if info.revoked is not None:
+        raise Refused(401, f"the API key {info.id} was revoked; ask an admin for a new one.",
+                      {"WWW-Authenticate": "Bearer"})
+    if info.expires is not None and time.time() >= info.expires:
+        raise Refused(401, f"the API key {info.id} expired at {_utc(info.expires)}; ask an admin for a new one.",
+                      {"WWW-Authenticate": "Bearer"})
     if ROLES.index(info.role) < ROLES.index(needed):
         raise Refused(403, f"a {info.role} key cannot do this; it needs a {needed} key.")
     if info.experiment is not None and experiment != info.experiment:
         target = f"experiment {experiment!r}" if experiment else "every experiment"
         raise Refused(403, f"this key is bound to experiment {info.experiment!r} and cannot touch {target}.")
+
+
+def _utc(seconds: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(seconds))
+
+
+def authorize_key_scope(info: KeyInfo, experiment: str | None) -> None:
+    """A 403 unless the admin `info` may manage keys bound to `experiment` (None: unbound keys):
+    an unbound admin manages every key, a bound one only keys bound to its own experiment."""
+    if info.experiment is not None and experiment != info.experiment:
+        target = f"experiment {experiment!r}" if experiment else "no experiment (an unbound key)"
+        raise Refused(403, f"this admin key is bound to experiment {info.experiment!r}; it manages only keys bound "
+                           f"to it, not keys for {target}.")
 
 
 class RateLimiter:

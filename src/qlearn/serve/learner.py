@@ -9,8 +9,8 @@ A `Learner` holds a strategy's state and answers two batched calls, each one com
   order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
   rewards are committed.
 
-Batches are padded to a few fixed sizes, so a server compiles each program a handful of times,
-not once per batch size, and qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
+Batches are padded to a few fixed sizes (`BUCKETS`), every one compiled by `warm` before the
+experiment takes traffic, so no request ever waits for a compile; qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
 is imported) keeps them on disk, so a restarted or second server loads them instead. One compiled call costs about 50-200 us of dispatch here; the service
 shares it among every request of a micro-batch.
 """
@@ -140,6 +140,7 @@ class Learner:
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
+        self.warmed = False
 
     def policy(self) -> str:
         """Which policy serves now: the mode, then the burn-in."""
@@ -222,14 +223,22 @@ class Learner:
         self.learned += count
 
     def warm(self) -> None:
-        """Compile the programs of the two smallest batch sizes now, the ones light and moderate
-        traffic use (a server does this before it listens); larger ones compile when first needed."""
-        policy_before = self.calls
-        features = len(self.config.features)
-        for n in (1, BUCKETS[0] + 1):
-            self.decide(np.zeros((n, features)), n)
-            self.learned_state(np.zeros(n, np.int32), np.zeros(n), np.zeros((n, features)))
-        self._probs_stamp, self.calls = None, policy_before + 2
+        """Compile every program the experiment can run, at every padded batch size, before it takes
+        traffic (on a worker thread: `Service.warm_later`). Reads the state, changes nothing, so it
+        may run while the database thread serves other experiments."""
+        select, probs, learn = _programs(self.config.strategy, self.contextual)
+        state, t = self.state, self.learned
+        for size in BUCKETS:
+            matrix = self._matrix(None, 0, size)
+            arms = np.zeros(size, np.int32)
+            jax.block_until_ready(learn(state, arms, np.zeros(size, np.float32), matrix, np.zeros(size, bool)))
+            if self.config.mode == "apprentice":
+                continue  # serves its baseline without a program
+            jax.block_until_ready(_uniform_program()(self._arm_counts(), self.key, 0, matrix))
+            if self.config.mode == "bandit":
+                jax.block_until_ready(select(state, self.key, 0, t, matrix))
+                jax.block_until_ready(probs(state, self.key, 0, t, matrix))
+        self.warmed = True
 
     def arm_counts(self) -> dict | None:
         """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""

@@ -1,4 +1,6 @@
-"""Operations: `/metrics` in Prometheus' text format and one debug log line per request.
+"""Operations: `/metrics` in Prometheus' text format, one debug log line per request, and a
+request id on every answer (`X-Request-Id`) that an unexpected error's JSON sentence and its log
+line both carry.
 
 Request counts and latencies are kept per app (so two apps in one process, as in the tests, never
 share them) and shown through prometheus_client's text format; decisions and rewards per arm are read at
@@ -11,6 +13,7 @@ from __future__ import annotations
 import bisect
 import itertools
 import logging
+import secrets
 import time
 
 
@@ -91,7 +94,9 @@ class Metrics:
 
 
 class Middleware:
-    """Counts, times and (at debug level) logs each request; refuses oversized bodies first.
+    """Counts, times and (at debug level) logs each request; refuses oversized bodies first; gives
+    each request an id (the `X-Request-Id` header of its answer) and turns an unexpected error into
+    a JSON 500 naming that id, logged once with it and its traceback.
     Added with `app.add_middleware(Middleware, metrics=...)`."""
 
     def __init__(self, app, metrics: Metrics):
@@ -101,21 +106,31 @@ class Middleware:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         started = time.perf_counter()
-        status = [500]
+        status = [500, False]  # the status sent, and whether the answer has started
+        request_id = secrets.token_hex(8)
+        header = (b"x-request-id", request_id.encode())
 
         async def sending(message):
             if message["type"] == "http.response.start":
-                status[0] = message["status"]
+                status[0], status[1] = message["status"], True
+                message = {**message, "headers": [*message.get("headers", ()), header]}
             await send(message)
 
-        receive = await self._bounded(scope, receive, sending)
-        if receive is not None:
-            await self.app(scope, receive, sending)
+        try:
+            receive = await self._bounded(scope, receive, sending)
+            if receive is not None:
+                await self.app(scope, receive, sending)
+        except Exception:
+            log.exception("request %s: %s %s failed", request_id, scope["method"], scope["path"])
+            if not status[1]:
+                await _refuse(sending, 500, f"the server failed on this request (request id {request_id}); the "
+                                            f"server's log line with this id says why.", request_id)
         route = getattr(scope.get("route"), "path", "unmatched")
         elapsed = time.perf_counter() - started
         self.metrics.requests.observe(scope["method"], route, status[0], elapsed)
         if log.isEnabledFor(logging.DEBUG):
-            log.debug("%s %s %d %.2f ms", scope["method"], scope["path"], status[0], elapsed * 1e3)
+            log.debug("%s %s %d %.2f ms (request %s)", scope["method"], scope["path"], status[0], elapsed * 1e3,
+                      request_id)
 
     async def _bounded(self, scope, receive, send):
         """`receive` if the body fits (a chunked body is read here and replayed), else None after a 413."""
@@ -149,10 +164,10 @@ class Middleware:
         return replay
 
 
-async def _refuse(send, status: int, message: str) -> None:
+async def _refuse(send, status: int, message: str, request_id: str | None = None) -> None:
     import json
 
-    body = json.dumps({"error": message}).encode()
+    body = json.dumps({"error": message, **({"request_id": request_id} if request_id else {})}).encode()
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})

@@ -1,5 +1,6 @@
 """The service's management work, each a function `(db, service, ...)` run in one transaction on
-the database thread: keys, experiments (create, list, show, pause, resume, stop) and the log."""
+the database thread: experiments (create, list, show, pause, resume, stop) and the log (keys are
+`key_store`'s)."""
 
 from __future__ import annotations
 
@@ -12,25 +13,15 @@ import numpy as np
 
 from qlearn.serve import stats
 from qlearn.serve.experiments import ExperimentConfig
-from qlearn.serve.keys import KeyInfo, Refused, check_role, key_hash, new_key
-from qlearn.serve.learner import settle_heap
+from qlearn.serve.keys import Refused
 
 TRANSITIONS = {"pause": ("active", "paused"), "resume": ("paused", "active"), "stop": (None, "stopped")}
 
 
-# -- keys -----------------------------------------------------------------------------------------
-def find_key(db, service, hashed: str) -> KeyInfo | None:
-    rows = db.query("SELECT role, experiment, rate_limit FROM api_keys WHERE hash = ?", (hashed,))
-    return KeyInfo(*rows[0]) if rows else None
-
-
-def create_key(db, service, role: str, experiment: str | None = None, rate_limit: float | None = None) -> dict:
-    """A new key (shown once: only its hash is stored)."""
-    check_role(role)
-    key = new_key()
-    db.execute("INSERT INTO api_keys (hash, role, experiment, created, rate_limit) VALUES (?, ?, ?, ?, ?)",
-               (key_hash(key), role, experiment, time.time(), rate_limit))
-    return {"key": key, "role": role, "experiment": experiment, "rate_limit": rate_limit}
+def ping(db, service) -> bool:
+    """The health check: one round trip to the database."""
+    db.query("SELECT 1")
+    return True
 
 
 # -- experiments ----------------------------------------------------------------------------------
@@ -41,9 +32,8 @@ def create_experiment(db, service, config: ExperimentConfig) -> dict:
                                  "RETURNING id", (config.name, config.to_json(), "active", time.time()))
     db.executemany("INSERT INTO arm_totals (experiment_id, arm) VALUES (?, ?)",
                    [(experiment_id, a) for a in range(config.n_arms)])
-    if service is not None:  # compile its programs now, so the first decision does not wait for them
-        service._refresh(ids=[experiment_id])[0].learner.warm()
-        settle_heap()
+    if service is not None:  # its programs compile on the warming thread: nothing waits for them here
+        service._refresh(ids=[experiment_id])
     return {"name": config.name, "status": "active", "config": config.public()}
 
 
@@ -61,8 +51,10 @@ def list_experiments(db, service, only: str | None = None) -> list[dict]:
             for name, status, config in rows if only is None or name == only]
 
 
-def show_experiment(db, service, name: str) -> dict:
-    """Settings, status and per-arm statistics, beside what the learned state holds."""
+def experiment_numbers(db, service, name: str) -> dict:
+    """What GET /v1/experiments/{name} shows, before its statistics: settings, status, per-arm totals
+    and the learned state's counts. Cheap (a few indexed queries), so it runs on the database
+    thread; `describe` computes the statistics from it elsewhere."""
     runtime = _runtime(db, service, name)
     config, arms = runtime.config, runtime.config.n_arms
     decisions, intended = np.zeros(arms), np.zeros(arms)
@@ -77,25 +69,37 @@ def show_experiment(db, service, name: str) -> dict:
         n[arm], total[arm], squares[arm] = count, value_sum, square_sum
     (stored,), = db.query("SELECT COUNT(*) FROM rewards WHERE experiment_id = ? AND learn_seq IS NULL", (runtime.id,))
     (report,), = db.query("SELECT report FROM experiments WHERE id = ?", (runtime.id,))
-    table = stats.arm_table(config, decisions, intended, n, total, squares)
     learner = runtime.learner
-    return {"name": name, "status": runtime.status, "config": config.public(), **table,
-            "decisions": int(decisions.sum()), "rewards_learned": int(n.sum()), "rewards_not_learned": int(stored),
-            "serving": learner.policy(),
+    return {"config": config, "status": runtime.status, "totals": (decisions, intended, n, total, squares),
+            "rewards_not_learned": int(stored), "serving": learner.policy(),
             "learned_state": {"rewards": learner.learned, "per_arm": learner.arm_counts()},
             "report": json.loads(report) if report else None}
 
 
-def change_status(db, service, name: str, action: str) -> dict:
+def describe(numbers: dict) -> dict:
+    """Settings, status and per-arm statistics (means, intervals, probability of being best, the
+    sample-ratio check) from `experiment_numbers`; pure, for a worker thread."""
+    config = numbers["config"]
+    decisions, intended, n, total, squares = numbers["totals"]
+    table = stats.arm_table(config, decisions, intended, n, total, squares)
+    return {"name": config.name, "status": numbers["status"], "config": config.public(), **table,
+            "decisions": int(decisions.sum()), "rewards_learned": int(n.sum()),
+            "rewards_not_learned": numbers["rewards_not_learned"], "serving": numbers["serving"],
+            "learned_state": numbers["learned_state"], "report": numbers["report"]}
+
+
+def stop_report(numbers: dict) -> dict:
+    """The report a stopped experiment keeps: its best arm and that arm's probability of being best."""
+    shown = describe(numbers)
+    return {"best_arm": shown["best_arm"], "probability_best": shown["best_probability"], "stopped": time.time()}
+
+
+def change_status(db, service, name: str, action: str, report: dict | None = None) -> dict:
+    """Pause, resume or stop (with the `stop_report` computed beforehand)."""
     runtime = _runtime(db, service, name)
     before, after = TRANSITIONS[action]
     if runtime.status == "stopped" or (before is not None and runtime.status != before):
         raise Refused(409, f"experiment {name!r} is {runtime.status}; it cannot {action} from there.")
-    report = None
-    if action == "stop":
-        shown = show_experiment(db, service, name)
-        report = {"best_arm": shown["best_arm"], "probability_best": shown["best_probability"],
-                  "stopped": time.time()}
     db.execute("UPDATE experiments SET status = ?, report = ? WHERE id = ?",
                (after, json.dumps(report) if report else None, runtime.id))
     runtime.status = after

@@ -35,27 +35,54 @@ def _as_postgres(command: list[str]) -> list[str]:
     return ["runuser", "-u", "postgres", "--", *command] if os.geteuid() == 0 else command
 
 
+class Cluster:
+    """A throwaway cluster that tests can stop, start and restart (database outages)."""
+
+    def __init__(self, folder: str, port: int, pg_ctl: str):
+        self.folder, self.port, self.pg_ctl = folder, port, pg_ctl
+        self.data = os.path.join(folder, "data")
+        self.url = f"postgresql://postgres@127.0.0.1:{port}"
+
+    def _ctl(self, *args: str, check: bool = True) -> None:
+        subprocess.run(_as_postgres([self.pg_ctl, "-D", self.data, *args]), check=check, capture_output=True,
+                       timeout=120)
+
+    def start(self) -> None:
+        options = f"-p {self.port} -k {self.folder} -c listen_addresses=127.0.0.1 -c max_connections=50"
+        self._ctl("-o", options, "-l", os.path.join(self.folder, "log"), "-w", "start")
+
+    def stop(self, mode: str = "fast") -> None:
+        self._ctl("-m", mode, "-w", "stop", check=False)
+
+    def restart(self) -> None:
+        self._ctl("-m", "fast", "-w", "restart")
+
+
 @contextlib.contextmanager
-def temporary_cluster():
-    """Yields the base URL (postgresql://postgres@127.0.0.1:PORT) of a fresh cluster."""
+def cluster():
+    """Yields a fresh `Cluster`, started; stopped and deleted on exit."""
     initdb, pg_ctl = tool("initdb"), tool("pg_ctl")
     if initdb is None or pg_ctl is None:
         raise QlearnError("PostgreSQL's initdb and pg_ctl are not installed (Debian: apt-get install postgresql).")
     folder = tempfile.mkdtemp(prefix="qlearn-pg-")
     if os.geteuid() == 0:
         shutil.chown(folder, "postgres")
-    data, port = os.path.join(folder, "data"), free_port()
+    made = Cluster(folder, free_port(), pg_ctl)
     try:
-        subprocess.run(_as_postgres([initdb, "-D", data, "-A", "trust", "-U", "postgres", "-E", "UTF8", "--no-sync"]),
-                       check=True, capture_output=True, timeout=120)
-        options = f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=50"
-        subprocess.run(_as_postgres([pg_ctl, "-D", data, "-o", options, "-l", os.path.join(folder, "log"), "-w",
-                                     "start"]), check=True, capture_output=True, timeout=120)
-        yield f"postgresql://postgres@127.0.0.1:{port}"
+        subprocess.run(_as_postgres([initdb, "-D", made.data, "-A", "trust", "-U", "postgres", "-E", "UTF8",
+                                     "--no-sync"]), check=True, capture_output=True, timeout=120)
+        made.start()
+        yield made
     finally:
-        subprocess.run(_as_postgres([pg_ctl, "-D", data, "-m", "immediate", "-w", "stop"]), capture_output=True,
-                       timeout=60)
+        made.stop("immediate")
         shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def temporary_cluster():
+    """Yields the base URL (postgresql://postgres@127.0.0.1:PORT) of a fresh cluster."""
+    with cluster() as made:
+        yield made.url
 
 
 def new_database(base: str) -> str:

@@ -35,6 +35,13 @@ MIGRATIONS: list[tuple[str, list[str]]] = [
     ("a per-key rate limit (requests per second; NULL: the server's default)", [
         "ALTER TABLE api_keys ADD COLUMN rate_limit DOUBLE PRECISION",
     ]),
+    ("keys get a public id (the first 16 hex digits of their hash), an optional expiry and a revocation time", [
+        "ALTER TABLE api_keys ADD COLUMN id TEXT",
+        "ALTER TABLE api_keys ADD COLUMN expires DOUBLE PRECISION",
+        "ALTER TABLE api_keys ADD COLUMN revoked DOUBLE PRECISION",
+        "UPDATE api_keys SET id = substr(hash, 1, 16)",
+        "CREATE UNIQUE INDEX api_keys_by_id ON api_keys (id)",
+    ]),
 ]
 VERSION = len(MIGRATIONS)
 ID_COLUMN = {"sqlite": "INTEGER PRIMARY KEY", "postgresql": "BIGSERIAL PRIMARY KEY"}

@@ -16,9 +16,12 @@ rewards other processes learned; on start it replays them all.
 from __future__ import annotations
 
 import asyncio
+import collections
+import concurrent.futures
 import dataclasses
 import json
 import logging
+import math
 import queue
 import threading
 import time
@@ -26,14 +29,16 @@ import uuid
 
 import numpy as np
 
-from qlearn.serve import operations
-from qlearn.serve.database import Database, placeholders
+from qlearn.serve import key_store
+from qlearn.serve.database import Database, first_line, is_outage, placeholders
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
 from qlearn.serve.keys import KeyInfo, Refused, authorize
 from qlearn.serve.learner import Learner, settle_heap
 from qlearn.serve.schema import migrate
 
 MAX_BATCH = 2048
+KEY_CACHE_SECONDS = 0.5  # a key revoked by another process is refused within this (by this one at once)
+KEY_CACHE_SIZE = 4096  # known keys remembered, least recently used dropped first; unknown ones never
 MIN_PROPENSITY = 5e-4  # a Monte Carlo probability of 0 for an arm that was drawn (half of 1 in 1,000 draws)
 log = logging.getLogger("qlearn.serve")
 
@@ -57,22 +62,41 @@ class Work:
 
 
 class Service:
-    """Owns the database thread. `start()` migrates and replays; `stop()` drains and closes."""
+    """Owns the database thread. `start()` migrates and replays; `stop()` drains and closes.
 
-    def __init__(self, url: str | None, sweep_seconds: float = 1.0, key_cache_seconds: float = 10.0):
+    Losing the database (PostgreSQL restarted or stopped, an SQLite file made read-only, a full
+    disk) never ends the thread: the work of that moment is answered 503 with Retry-After, the
+    connection is dropped, and the next work reconnects, no sooner than a backoff that doubles
+    from `RETRY_FIRST` to `RETRY_MOST` seconds; meanwhile work is refused at once. Nothing is
+    kept in memory that was not committed, and a commit whose answer was lost is found again on
+    the database (the learned count, the idempotent decision ids), so nothing acknowledged is lost
+    or learned twice.
+    """
+
+    RETRY_FIRST, RETRY_MOST = 0.1, 1.6  # seconds between reconnection tries
+
+    def __init__(self, url: str | None, sweep_seconds: float = 1.0, key_cache_seconds: float = KEY_CACHE_SECONDS):
         self.url = url
         self.sweep_seconds = sweep_seconds
         self.key_cache_seconds = key_cache_seconds
         self.queue: queue.Queue = queue.Queue()
         self.runtimes: dict[int, Runtime] = {}
         self.by_name: dict[str, int] = {}
-        self.keys: dict[str, tuple[KeyInfo | None, float]] = {}
+        # hash -> (info, valid until): known keys only, the most recently used KEY_CACHE_SIZE of them
+        self.keys: collections.OrderedDict[str, tuple[KeyInfo, float]] = collections.OrderedDict()
         self.counts = {"decisions": {}, "rewards": {}}  # (experiment, arm) -> answered this process
         self.loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._failure: BaseException | None = None
         self.db: Database | None = None
+        self.outage: str | None = None  # why the database is unusable now, None while it is connected
+        self._started = False  # past start-up: new experiments warm on the worker, not here
+        self._warmer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-warm")
+        self._warming: dict[int, concurrent.futures.Future] = {}
+        # Statistics (posterior draws, intervals) of GET /v1/experiments/{name}, off the database thread.
+        self.stats_pool = concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="qlearn-serve-stats")
+        self._retry_at, self._retry_wait = 0.0, self.RETRY_FIRST
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
@@ -87,16 +111,49 @@ class Service:
         if self._thread is not None and self._thread.is_alive():
             self.queue.put(None)
             self._thread.join(timeout=30)
+        self._warmer.shutdown(wait=False, cancel_futures=True)
+        self.stats_pool.shutdown(wait=False, cancel_futures=True)
+
+    # -- warming (a worker thread) ----------------------------------------------------------------
+    def warm_later(self, runtime: Runtime) -> concurrent.futures.Future:
+        """Compile the runtime's programs on the warming thread (once); the future is done when it can serve."""
+        future = self._warming.get(runtime.id)
+        if future is None:
+            future = self._warming[runtime.id] = self._warmer.submit(self._warm, runtime)
+        return future
+
+    @staticmethod
+    def _warm(runtime: Runtime) -> None:
+        try:
+            runtime.learner.warm()
+        except Exception:  # it still serves, compiling on first use, rather than never
+            log.exception("qlearn serve: warming experiment %s failed; it compiles on first use", runtime.config.name)
+            runtime.learner.warmed = True
+
+    async def until_warm(self, name: str) -> None:
+        """Wait (without blocking the event loop) until experiment `name` has its programs."""
+        experiment_id = self.by_name.get(name)
+        future = self._warming.get(experiment_id) if experiment_id is not None else None
+        if future is not None:
+            await asyncio.wrap_future(future)
+
+    def _refuse_cold(self, runtime: Runtime) -> None:
+        """A 503 for work on an experiment still warming (created by another process a moment ago)."""
+        if not runtime.learner.warmed:
+            self.warm_later(runtime)
+            raise Refused(503, f"experiment {runtime.config.name!r} is warming up (compiling its programs); "
+                               f"retry in 1 s.", {"Retry-After": "1"})
 
     def _run(self) -> None:
         try:
             self.db = Database(self.url)
             migrate(self.db)
+            preload()
             with self.db.transaction(write=False):
                 for runtime in self._refresh(None):
-                    if runtime.status == "active":
-                        runtime.learner.warm()
+                    runtime.learner.warm()  # every status: paused and stopped ones still learn rewards
             settle_heap()
+            self._started = True
         except BaseException as error:  # reported to start()
             self._failure = error
             self._ready.set()
@@ -124,14 +181,53 @@ class Service:
                 self._handle(items)
             if time.time() - last_sweep >= self.sweep_seconds:
                 last_sweep = time.time()
-                self._guard(self._sweep)
-        self.db.close()
+                if self._connected():
+                    self._guard(self._sweep)
+        if self.db is not None:
+            self.db.close()
 
     def _guard(self, action, *args):
         try:
             return action(*args)
-        except Exception:  # the next sweep retries; nothing was committed
-            log.exception("qlearn serve: %s failed", getattr(action, "__name__", "work"))
+        except Exception as error:  # the next sweep retries; nothing was committed
+            if is_outage(error):
+                self._lost(error)
+            else:
+                log.exception("qlearn serve: %s failed", getattr(action, "__name__", "work"))
+
+    # -- the connection (database thread) ---------------------------------------------------------
+    def _connected(self) -> bool:
+        """Whether there is a connection now, reconnecting if the backoff allows a try."""
+        if self.db is not None:
+            return True
+        if time.monotonic() < self._retry_at:
+            return False
+        try:
+            self.db = Database(self.url)
+        except Exception as error:
+            self._lost(error)
+            return False
+        log.warning("qlearn serve: reconnected to the database after an outage (%s)", self.outage)
+        self.outage, self._retry_wait = None, self.RETRY_FIRST
+        return True
+
+    def _lost(self, error: BaseException) -> None:
+        """Drop the connection after an outage and wait the backoff before the next try."""
+        if self.db is not None:
+            self.db.close()
+            self.db = None
+        reason = first_line(error)
+        if self.outage is None:  # one line per outage, not one per failed try
+            log.warning("qlearn serve: the database is unavailable (%s); reconnecting with backoff", reason)
+        self.outage = reason
+        self._retry_at = time.monotonic() + self._retry_wait
+        self._retry_wait = min(self._retry_wait * 2, self.RETRY_MOST)
+
+    def unavailable(self) -> Refused:
+        """The 503 of work met during an outage."""
+        wait = max(1, math.ceil(max(self._retry_at - time.monotonic(), 0.0)))
+        return Refused(503, f"the database is unavailable now ({self.outage or 'no connection'}); the server "
+                            f"reconnects by itself, retry in {wait} s.", {"Retry-After": str(wait)})
 
     # -- submitting (event loop side) -------------------------------------------------------------
     async def submit(self, kind: str, *payload):
@@ -140,32 +236,63 @@ class Service:
         return await future
 
     async def key_info(self, key_hash: str) -> KeyInfo | None:
+        """The key's row, cached for `key_cache_seconds` (known keys only, a bounded LRU), so a key
+        revoked by another process is refused within that window and one revoked here at once."""
         cached = self.keys.get(key_hash)
         if cached is not None and cached[1] > time.monotonic():
+            self.keys.move_to_end(key_hash)
             return cached[0]
-        info = await self.submit("call", operations.find_key, key_hash)
-        self.keys[key_hash] = (info, time.monotonic() + self.key_cache_seconds)
+        info = await self.submit("call", key_store.find_key, key_hash)
+        if info is None:
+            self.keys.pop(key_hash, None)
+        else:
+            self.keys[key_hash] = (info, time.monotonic() + self.key_cache_seconds)
+            self.keys.move_to_end(key_hash)
+            while len(self.keys) > KEY_CACHE_SIZE:
+                self.keys.popitem(last=False)
         return info
+
+    def warming(self) -> list[str]:
+        """The active experiments whose programs are not compiled yet."""
+        return sorted(r.config.name for r in list(self.runtimes.values())
+                      if r.status == "active" and not r.learner.warmed)
+
+    def forget_key(self, key_hash: str) -> None:
+        """Drop a revoked key from the cache (called on the database thread; a dict pop is atomic)."""
+        self.keys.pop(key_hash, None)
 
     # -- the batch (database thread) --------------------------------------------------------------
     def _handle(self, items: list[Work]) -> None:
         batch = [w for w in items if w.kind in ("decide", "reward")]
         calls = [w for w in items if w.kind == "call"]
         if batch:
-            try:
-                kept = self._batch([w for w in batch if w.kind == "reward"], [w for w in batch if w.kind == "decide"])
-                for runtime, state, count in kept:
-                    runtime.learner.keep(state, count)
-            except Exception as error:
-                log.exception("qlearn serve: a batch failed and was rolled back")
+            if not self._connected():
                 for work in batch:
-                    work.result = Refused(503, f"the database refused the batch ({type(error).__name__}); retry.")
+                    work.result = self.unavailable()
+            else:
+                try:
+                    kept = self._batch([w for w in batch if w.kind == "reward"],
+                                       [w for w in batch if w.kind == "decide"])
+                    for runtime, state, count in kept:
+                        runtime.learner.keep(state, count)
+                except Exception as error:
+                    if is_outage(error):
+                        self._lost(error)
+                        error = self.unavailable()
+                    for work in batch:  # anything else is the request's 500, logged with its request id
+                        work.result = error
         for work in calls:
+            if not self._connected():
+                work.result = self.unavailable()
+                continue
             try:
                 function, *args = work.payload
                 with self.db.transaction():
                     work.result = function(self.db, self, *args)
             except Exception as error:
+                if is_outage(error):
+                    self._lost(error)
+                    error = self.unavailable()
                 work.result = error
         self._answer(items)
 
@@ -215,7 +342,9 @@ class Service:
                 self.runtimes[experiment_id] = runtime
                 self.by_name[name] = experiment_id
             runtime.status = status
-            if learned > runtime.learner.learned and experiment_id not in skip:
+            if self._started and not runtime.learner.warmed:
+                self.warm_later(runtime)  # caught up once warm: learning here would compile here
+            elif learned > runtime.learner.learned and experiment_id not in skip:
                 self._catch_up(runtime, learned)
             found.append(runtime)
         return found
@@ -287,6 +416,7 @@ class Service:
         runtime = runtimes[row[1]]
         config = runtime.config
         authorize(key_info, "writer", config.name)
+        self._refuse_cold(runtime)
         value = check_reward(value, config.reward_kind, config.reward_range)
         answer = {"decision_id": decision_id, "experiment": config.name, "value": value,
                   "arm": config.arms[row[2]], "_arm": config.arms[row[2]]}
@@ -328,6 +458,7 @@ class Service:
                     raise Refused(404, f"there is no experiment named {name!r}; create it first (POST /v1/experiments).")
                 if runtime.status != "active":
                     raise Refused(409, f"experiment {name!r} is {runtime.status}; resume it to decide again.")
+                self._refuse_cold(runtime)
                 vectors = []
                 for index, (decision_id, context) in enumerate(requests):
                     try:
@@ -406,7 +537,7 @@ class Service:
     # -- default rewards --------------------------------------------------------------------------
     def _sweep(self) -> None:
         """Learn the default reward of every decision still unrewarded at the end of its wait."""
-        due = [r for r in self.runtimes.values() if r.config.default_reward is not None]
+        due = [r for r in self.runtimes.values() if r.config.default_reward is not None and r.learner.warmed]
         if not due:
             with self.db.transaction(write=False):
                 self._refresh(None)  # notice experiments other processes created
@@ -441,6 +572,17 @@ class Service:
                                                                          contexts), len(rows)))
         for runtime, state, count in kept:
             runtime.learner.keep(state, count)
+
+
+def preload() -> None:
+    """Import, before the server listens, what answering imports on first use (the statistics'
+    scipy, the A/B module's Wilson interval, the strategies a new experiment names): a first
+    request must not wait seconds for an import."""
+    import scipy.stats  # noqa: F401
+
+    import qlearn.bandits.abtest  # noqa: F401
+    import qlearn.bandits.contextual  # noqa: F401  (creating an experiment parses its strategy)
+    import qlearn.bandits.strategies  # noqa: F401
 
 
 def _contexts(runtime: Runtime, texts) -> np.ndarray | None:

@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 SRM_P_VALUE = 0.001  # GrowthBook's threshold: a sample-ratio mismatch is flagged below it
-DRAWS = 20_000  # posterior draws behind the probability of being best
+DRAWS = 20_000  # posterior draws behind the probability of being best ...
+DRAW_BUDGET = 4_000_000  # ... fewer with many arms: at most this many numbers drawn (about 0.3 s), at least 1,000 rows
 
 
 def interval(n: float, total: float, squares: float, clicks: bool) -> tuple[float, float] | None:
@@ -30,18 +31,24 @@ def probability_best(n: np.ndarray, total: np.ndarray, squares: np.ndarray, clic
     """[A] posterior probability that each arm has the highest mean.
 
     Clicks: Beta(1 + S, 1 + N - S) per arm. Numbers: Normal(mean, s^2 / N) per arm (an arm with
-    fewer than 2 rewards gets the pooled spread). Estimated from DRAWS joint draws.
+    fewer than 2 rewards gets the pooled spread). Estimated from `draw_count(A)` joint draws.
     """
     rng = np.random.default_rng(seed)
     n, total, squares = (np.asarray(v, np.float64) for v in (n, total, squares))
+    draws = draw_count(n.size)
     if clicks:
-        draws = rng.beta(1 + total[None, :], 1 + np.maximum(n - total, 0)[None, :], (DRAWS, n.size))
+        samples = rng.beta(1 + total[None, :], 1 + np.maximum(n - total, 0)[None, :], (draws, n.size))
     else:
         mean = np.divide(total, n, out=np.zeros_like(total), where=n > 0)
         pooled = max((squares.sum() / max(n.sum(), 1)) - (total.sum() / max(n.sum(), 1)) ** 2, 1e-12)
         variance = np.where(n > 1, np.maximum(squares / np.maximum(n, 1) - mean ** 2, 1e-12), pooled)
-        draws = rng.normal(mean, np.sqrt(variance / np.maximum(n, 1)), (DRAWS, n.size))
-    return np.bincount(draws.argmax(1), minlength=n.size) / DRAWS
+        samples = rng.normal(mean, np.sqrt(variance / np.maximum(n, 1)), (draws, n.size))
+    return np.bincount(samples.argmax(1), minlength=n.size) / draws
+
+
+def draw_count(arms: int) -> int:
+    """Joint posterior draws for `arms` arms: DRAWS, fewer past DRAW_BUDGET numbers, never under 1,000."""
+    return int(min(DRAWS, max(1000, DRAW_BUDGET // max(arms, 1))))
 
 
 def sample_ratio(decisions: np.ndarray, intended: np.ndarray) -> dict:

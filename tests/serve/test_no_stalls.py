@@ -1,0 +1,66 @@
+"""No request waits for another's compile, import or statistics: a ticker deciding every 20 ms on
+one experiment while a second one (a strategy and shape never compiled in this cache) is
+created, shown and sent a batch of 1,000 decisions, on a real `qlearn serve` over loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from serve_helpers import Server, make_key
+
+LIMIT_SECONDS = 0.1
+
+
+@pytest.mark.slow
+def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created_shown_and_batched(
+        tmp_path, monkeypatch):
+    import httpx
+
+    monkeypatch.setenv("QLEARN_CACHE_DIR", str(tmp_path / "cache"))  # cold: every program really compiles
+    db = str(tmp_path / "serve.sqlite")
+    admin, writer = make_key(db, "admin"), make_key(db, "writer")
+    server = Server(db)
+    try:
+        headers = {"Authorization": f"Bearer {admin}"}
+        client = httpx.Client(base_url=server.url, headers=headers, timeout=120)
+        first = client.post("/v1/experiments", json={"name": "first", "arms": ["a", "b", "c"], "strategy": "thompson"})
+        assert first.status_code == 201, first.text
+        latencies, failures, stop = [], [], threading.Event()
+
+        def tick():
+            with httpx.Client(base_url=server.url, headers={"Authorization": f"Bearer {writer}"}, timeout=10) as ticker:
+                while not stop.is_set():
+                    started = time.perf_counter()
+                    answer = ticker.post("/v1/experiments/first/decisions", json={})
+                    latencies.append(time.perf_counter() - started)
+                    if answer.status_code != 200:
+                        failures.append(answer.text)
+                    time.sleep(0.02)
+
+        thread = threading.Thread(target=tick, daemon=True)
+        thread.start()
+        time.sleep(0.5)
+        features = ["age", "visits", "mobile"]
+        created = client.post("/v1/experiments", json={"name": "second", "arms": [f"ad-{i}" for i in range(7)],
+                                                      "strategy": "linucb:0.5", "features": features})
+        assert created.status_code == 201, created.text
+        shown = client.get("/v1/experiments/second")
+        assert shown.status_code == 200 and len(shown.json()["arms"]) == 7
+        batch = client.post("/v1/experiments/second/decisions/batch", headers={"Authorization": f"Bearer {writer}"},
+                            json={"decisions": [{"context": {"age": i % 70, "visits": i % 9, "mobile": i % 2}}
+                                                for i in range(1000)]})
+        assert batch.status_code == 200 and len(batch.json()["decisions"]) == 1000
+        assert client.get("/v1/experiments/second").json()["decisions"] == 1000
+        time.sleep(0.5)
+        stop.set()
+        thread.join(timeout=30)
+        assert failures == []
+        assert len(latencies) > 20
+        slowest = sorted(latencies)[-5:]
+        print(f"ticker: {len(latencies)} decisions, slowest {[round(s * 1e3, 1) for s in slowest]} ms")
+        assert max(latencies) < LIMIT_SECONDS, f"slowest answers (ms): {[round(s * 1e3, 1) for s in slowest]}"
+    finally:
+        server.terminate()
