@@ -205,21 +205,31 @@ def test_operations_healthz_metrics_docs(api):
     api.experiment()
     answer = api.post("/v1/experiments/ads/decisions", "writer", json={}).json()
     api.post(f"/v1/decisions/{answer['decision_id']}/reward", "writer", json={"value": 1})
-    assert api.client.get("/healthz").json() == {"status": "ok"}
+    assert api.client.get("/healthz").json() == {"status": "ok", "database": "reachable"}
+    assert api.client.get("/readyz").json() == {"status": "ready", "database": "reachable"}
     text = api.client.get("/metrics").text
     assert f'qlearn_serve_decisions_total{{arm="{answer["arm"]}",experiment="ads"}} 1.0' in text
     assert f'qlearn_serve_rewards_total{{arm="{answer["arm"]}",experiment="ads"}} 1.0' in text
     assert 'qlearn_serve_request_seconds_bucket{le="0.001",route="/v1/experiments/{name}/decisions"}' in text
     assert 'qlearn_serve_requests_total{method="POST",route="/v1/experiments/{name}/decisions",status="200"} 1.0' in text
-    assert api.client.get("/docs").status_code == 200
-    paths = api.client.get("/openapi.json").json()["paths"]
+    page = api.client.get("/docs").text  # Swagger UI from the package, not a CDN: it works offline
+    assets = ["/static/swagger-ui/swagger-ui-bundle.js", "/static/swagger-ui/swagger-ui.css"]
+    assert all(asset in page for asset in assets) and "cdn" not in page.lower()
+    assert all(api.client.get(asset).status_code == 200 for asset in assets)
+    assert "SwaggerUIBundle" in api.client.get(assets[0]).text
+    schema = api.client.get("/openapi.json").json()
+    paths = schema["paths"]
     assert "/v1/decisions/{decision_id}/reward" in paths and "/v1/experiments/{name}/decisions/batch" in paths
+    assert schema["components"]["securitySchemes"]["bearer"] == {**schema["components"]["securitySchemes"]["bearer"],
+                                                                 "type": "http", "scheme": "bearer"}
+    assert schema["security"] == [{"bearer": []}] and paths["/healthz"]["get"]["security"] == []
+    assert "/v1/keys/{key_id}" in paths and "delete" in paths["/v1/keys/{key_id}"]
 
 
 def test_keys_are_stored_as_hashes_and_admins_make_keys(api, db_url):
+    api.experiment()
     made = api.post("/v1/keys", json={"role": "reader", "experiment": "ads"}).json()
     api.keys["made"] = made["key"]
-    api.experiment()
     assert api.get("/v1/experiments/ads", "made").status_code == 200
     from qlearn.serve.database import Database
     from qlearn.serve.keys import key_hash
@@ -238,10 +248,11 @@ def test_schema_upgrades_in_place(db_url):
     assert schema.migrate(db, target=1) == 0
     with db.transaction():
         db.execute("INSERT INTO api_keys (hash, role, experiment, created) VALUES ('h', 'admin', NULL, 1.0)")
-    assert schema.migrate(db) == 1  # version 1 -> 2 keeps the rows and adds the rate limit
+    assert schema.migrate(db) == 1  # version 1 -> 3 keeps the rows, adds the rate limit, the id and expiry
     with db.transaction():
-        assert db.query("SELECT hash, role, rate_limit FROM api_keys") == [("h", "admin", None)]
-        assert schema.current_version(db) == schema.VERSION == 2
+        assert db.query("SELECT hash, role, rate_limit, id, expires, revoked FROM api_keys") == \
+            [("h", "admin", None, "h", None, None)]
+        assert schema.current_version(db) == schema.VERSION == 3
         db.execute("UPDATE schema_version SET version = 99")
     from qlearn.errors import QlearnError
 

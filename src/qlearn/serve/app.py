@@ -5,10 +5,16 @@ page at `/docs` is generated from the same types that check the requests, and a 
 (JSON's NaN or Infinity) is refused by the model. FastAPI runs on Starlette, so the bare endpoint
 of `benchmarks/serve_load.py` is measured on the very same stack.
 
-Every error is `{"error": "one sentence"}` with its status: 401 no or unknown key, 403 wrong role
-or another experiment's key, 404 unknown experiment or decision, 409 a conflict (a name taken, a
-different reward for a rewarded decision, a paused experiment), 413 a body over the limit, 422 a
-bad field, 429 the key's rate limit.
+Every error is `{"error": "one sentence"}` with its status: 401 no, unknown, revoked or expired
+key, 403 wrong role or another experiment's key, 404 unknown experiment, decision or key, 409 a
+conflict (a name taken, a different reward for a rewarded decision, a paused experiment), 413 a
+body over the limit, 422 a bad field, 429 the key's rate limit, 503 the database unavailable or
+an experiment still warming (with Retry-After), and 500 only for a bug, whose sentence carries
+the request id its log line has (every answer carries it in `X-Request-Id`).
+
+`/` is the live dashboard, `/docs` Swagger UI (both from files vendored in the package, so they
+work offline), `/healthz` whether the database answers, `/readyz` whether every active
+experiment is warm too.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from pathlib import Path
 from typing import Optional
 
 from fastapi import FastAPI, Request
@@ -118,8 +125,9 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         finally:
             service.stop()  # in-flight requests are answered first: uvicorn drains before this
 
-    app = FastAPI(title="qlearn serve", version="1", lifespan=lifespan,
+    app = FastAPI(title="qlearn serve", version="1", lifespan=lifespan, docs_url=None, redoc_url=None,
                   description="Live bandit decisions learned from rewards as they arrive.")
+    _offline_docs(app)
     app.state.service = service
     metrics = Metrics(service, max_body)
 
@@ -149,6 +157,14 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         message = {404: f"there is no endpoint {request.url.path}; see /docs.",
                    405: f"{request.method} is not allowed on {request.url.path}; see /docs."}
         return JSONResponse({"error": message.get(error.status_code, str(error.detail))}, error.status_code)
+
+    dashboard = (STATIC / "dashboard" / "index.html").read_bytes()
+
+    @app.get("/", include_in_schema=False)
+    async def dashboard_page():
+        """The live dashboard: plain HTML and the vendored uPlot; its script reads the JSON API with
+        the reader key the page asks for (kept in the browser tab's session storage only)."""
+        return Response(dashboard, media_type="text/html; charset=utf-8")
 
     @app.get("/healthz", tags=["operations"], summary="Whether the database answers (503 if not)")
     async def healthz():
@@ -193,6 +209,12 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     async def show_experiment(name: str, request: Request):
         await allowed(request, "reader", name)
         return await off_thread(operations.describe, await service.submit("call", operations.experiment_numbers, name))
+
+    @app.get("/v1/experiments/{name}/timeline", tags=["experiments"])
+    async def show_timeline(name: str, request: Request):
+        """Served shares and cumulative means per arm over time (40 buckets since creation), and the log's tail."""
+        await allowed(request, "reader", name)
+        return await off_thread(operations.timeline, await service.submit("call", operations.timeline_numbers, name))
 
     for action in ("pause", "resume", "stop"):
         def change(action=action):
@@ -275,6 +297,40 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
 
 
 HEALTH_TIMEOUT = 2.0  # seconds the database thread has to answer /healthz
+STATIC = Path(__file__).resolve().parent / "static"
+OPEN_PATHS = ("/healthz", "/readyz", "/metrics")  # the endpoints that need no key
+
+
+def _offline_docs(app: FastAPI) -> None:
+    """/docs from the vendored Swagger UI (works offline), and an OpenAPI schema that declares the
+    bearer key every endpoint but OPEN_PATHS needs (the page's Authorize button sends it)."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+    from fastapi.openapi.utils import get_openapi
+    from starlette.staticfiles import StaticFiles
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs():
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="qlearn serve: API",
+                                   swagger_js_url="/static/swagger-ui/swagger-ui-bundle.js",
+                                   swagger_css_url="/static/swagger-ui/swagger-ui.css",
+                                   swagger_favicon_url="/static/swagger-ui/favicon-32x32.png")
+
+    def schema() -> dict:
+        if app.openapi_schema is None:
+            made = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            made.setdefault("components", {})["securitySchemes"] = {"bearer": {
+                "type": "http", "scheme": "bearer",
+                "description": "An API key (qlk_...) from qlearn serve keys create or POST /v1/keys."}}
+            made["security"] = [{"bearer": []}]
+            for path in OPEN_PATHS:
+                for operation in made["paths"].get(path, {}).values():
+                    operation["security"] = []
+            app.openapi_schema = made
+        return app.openapi_schema
+
+    app.openapi = schema
 
 
 async def _health(service: Service) -> JSONResponse:

@@ -9,8 +9,9 @@ A `Learner` holds a strategy's state and answers two batched calls, each one com
   order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
   rewards are committed.
 
-Batches are padded to a few fixed sizes (`BUCKETS`), every one compiled by `warm` before the
-experiment takes traffic, so no request ever waits for a compile; qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
+Batches are padded to a few fixed sizes (`BUCKETS`), compiled by `warm` on a worker thread: the
+experiment takes traffic once the smallest is ready, and a batch uses only the sizes compiled so
+far (in chunks), so no request ever waits for a compile; qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
 is imported) keeps them on disk, so a restarted or second server loads them instead. One compiled call costs about 50-200 us of dispatch here; the service
 shares it among every request of a micro-batch.
 """
@@ -33,9 +34,16 @@ BUCKETS = (16, 64, 256, 1024)
 POLICIES = ("strategy", "uniform", "baseline")
 
 
-def bucket(n: int) -> int:
-    """The smallest padded size holding n (n <= 1024)."""
-    return next(size for size in BUCKETS if size >= n)
+def chunks(n: int, ready: tuple[int, ...]) -> list[tuple[int, int, int]]:
+    """(start, count, padded size) of each compiled call that n items take, using only the
+    padded sizes in `ready` (those compiled so far): chunks of the largest one, each padded to the
+    smallest ready size that holds it. So a batch never waits for a size still compiling."""
+    top = max(ready)
+    plan = []
+    for start in range(0, n, top):
+        count = min(top, n - start)
+        plan.append((start, count, min(size for size in ready if size >= count)))
+    return plan
 
 
 def settle_heap() -> None:
@@ -140,7 +148,7 @@ class Learner:
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
-        self.warmed = False
+        self.ready: tuple[int, ...] = ()  # the padded sizes `warm` compiled (empty: compile on first use)
 
     def policy(self) -> str:
         """Which policy serves now: the mode, then the burn-in."""
@@ -166,9 +174,8 @@ class Learner:
             probs[:, self.config.arm_index(self.config.baseline)] = 1.0
             return np.full(n, self.config.arm_index(self.config.baseline)), probs, policy
         arms, probs = [], []
-        for start in range(0, n, BUCKETS[-1]):
-            count = min(BUCKETS[-1], n - start)
-            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count))
+        for start, count, size in chunks(n, self.ready or BUCKETS):
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, size)
             self.calls += 1
             if policy == "uniform":
                 chosen, p = _uniform_program()(self._arm_counts(), self.key, self.calls, matrix)
@@ -188,9 +195,11 @@ class Learner:
         if self.contextual:
             return chosen, probs(self.state, self.key, self.calls, self.learned, matrix)
         # Without a context the probabilities depend on the state and t = rewards learned only, so
-        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch.
+        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch,
+        # by one program (it ignores the contexts: always given the smallest padded shape).
         if self._probs_stamp != self.learned:
-            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix), np.float64)
+            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix[:BUCKETS[0]]),
+                                     np.float64)
             self._probs_stamp = self.learned
         return chosen, np.broadcast_to(self._probs, (count, self.config.n_arms))
 
@@ -205,10 +214,7 @@ class Learner:
         """The state after updating on each (arm, reward[, context]) in order; not kept."""
         state = self.state
         learn = _programs(self.config.strategy, self.contextual)[2]
-        n = len(arms)
-        for start in range(0, n, BUCKETS[-1]):
-            count = min(BUCKETS[-1], n - start)
-            size = bucket(count)
+        for start, count, size in chunks(len(arms), self.ready or BUCKETS):
             padded_arms = np.zeros(size, np.int32)
             padded_arms[:count] = arms[start:start + count]
             padded_rewards = np.zeros(size, np.float32)
@@ -222,23 +228,29 @@ class Learner:
         self.state = state
         self.learned += count
 
-    def warm(self) -> None:
-        """Compile every program the experiment can run, at every padded batch size, before it takes
-        traffic (on a worker thread: `Service.warm_later`). Reads the state, changes nothing, so it
-        may run while the database thread serves other experiments."""
+    @property
+    def warmed(self) -> bool:
+        """Whether it may serve: its programs are compiled for at least the smallest padded size."""
+        return bool(self.ready)
+
+    def warm(self, sizes: tuple[int, ...] = BUCKETS) -> None:
+        """Compile every program the experiment runs at each padded size in `sizes` (on a worker
+        thread: `Service.warm_later`), and from then on use them. Reads the state, changes nothing
+        else, so it may run while the database thread serves this and other experiments."""
         select, probs, learn = _programs(self.config.strategy, self.contextual)
         state, t = self.state, self.learned
-        for size in BUCKETS:
+        uniform = self.config.mode == "ab" or self.config.burn_in > 0
+        for size in sizes:
             matrix = self._matrix(None, 0, size)
-            arms = np.zeros(size, np.int32)
-            jax.block_until_ready(learn(state, arms, np.zeros(size, np.float32), matrix, np.zeros(size, bool)))
-            if self.config.mode == "apprentice":
-                continue  # serves its baseline without a program
-            jax.block_until_ready(_uniform_program()(self._arm_counts(), self.key, 0, matrix))
+            jax.block_until_ready(learn(state, np.zeros(size, np.int32), np.zeros(size, np.float32), matrix,
+                                        np.zeros(size, bool)))
+            if uniform:
+                jax.block_until_ready(_uniform_program()(self._arm_counts(), self.key, 0, matrix))
             if self.config.mode == "bandit":
                 jax.block_until_ready(select(state, self.key, 0, t, matrix))
-                jax.block_until_ready(probs(state, self.key, 0, t, matrix))
-        self.warmed = True
+                if self.contextual or size == BUCKETS[0]:
+                    jax.block_until_ready(probs(state, self.key, 0, t, matrix))
+            self.ready = tuple(sorted({*self.ready, size}))  # one assignment: the database thread reads it
 
     def arm_counts(self) -> dict | None:
         """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""

@@ -106,6 +106,60 @@ def change_status(db, service, name: str, action: str, report: dict | None = Non
     return {"name": name, "status": after, **({"report": report} if report else {})}
 
 
+# -- the timeline (the dashboard's charts) ---------------------------------------------------------
+TIMELINE_POINTS = 40  # time buckets between the experiment's creation and now
+TAIL = 20  # the decision log's most recent rows the dashboard shows
+
+
+def timeline_numbers(db, service, name: str, points: int = TIMELINE_POINTS, tail: int = TAIL) -> dict:
+    """Per time bucket and arm: decisions, learned rewards and their sum (aggregated by the
+    database, so the answer's size is points x arms whatever the log's length), and the log's tail."""
+    runtime = _runtime(db, service, name)
+    (created,), = db.query("SELECT created FROM experiments WHERE id = ?", (runtime.id,))
+    end = max(time.time(), created + 1e-3)
+    width = (end - created) / points
+    # Bucket index: truncation of a non-negative number (PostgreSQL's CAST rounds, so it floors).
+    index = "FLOOR((d.time - ?) / ?)" if db.dialect == "postgresql" else "CAST((d.time - ?) / ? AS INTEGER)"
+    rows = db.query(f"SELECT {index} AS b, d.arm, COUNT(*), COUNT(r.value), COALESCE(SUM(r.value), 0) "
+                    f"FROM decisions d LEFT JOIN rewards r ON r.decision_id = d.decision_id "
+                    f"AND r.learn_seq IS NOT NULL WHERE d.experiment_id = ? GROUP BY b, d.arm",
+                    (created, width, runtime.id))
+    recent = db.query(
+        "SELECT d.decision_id, d.time, d.arm, d.propensity, d.served, COALESCE(c.value, f.value) FROM decisions d "
+        "LEFT JOIN rewards c ON c.decision_id = d.decision_id AND c.source = 'client' "
+        "LEFT JOIN rewards f ON f.decision_id = d.decision_id AND f.source = 'default' "
+        "WHERE d.experiment_id = ? ORDER BY d.time DESC, d.decision_id DESC LIMIT ?", (runtime.id, tail))
+    return {"config": runtime.config, "start": created, "width": width, "points": points, "rows": rows,
+            "tail": recent}
+
+
+def timeline(numbers: dict) -> dict:
+    """Served shares per time bucket and cumulative means per arm at each bucket's end, from
+    `timeline_numbers`; pure, for a worker thread. A share or mean with nothing behind it is None."""
+    config, points = numbers["config"], numbers["points"]
+    decisions, rewards, sums = (np.zeros((points, config.n_arms)) for _ in range(3))
+    for b, arm, count, rewarded, total in numbers["rows"]:
+        b = min(max(int(b), 0), points - 1)
+        decisions[b, arm] += count
+        rewards[b, arm] += rewarded
+        sums[b, arm] += total
+    served = decisions.sum(1, keepdims=True)
+    shares = np.divide(decisions, served, out=np.full_like(decisions, np.nan), where=served > 0)
+    seen, total = rewards.cumsum(0), sums.cumsum(0)
+    means = np.divide(total, seen, out=np.full_like(total, np.nan), where=seen > 0)
+    ends = numbers["start"] + numbers["width"] * np.arange(1, points + 1)
+
+    def column(matrix, a):
+        return [None if np.isnan(v) else float(v) for v in matrix[:, a]]
+
+    return {"name": config.name, "arms": list(config.arms), "time": ends.tolist(),
+            "decisions": decisions.sum(1).astype(int).tolist(),
+            "served_share": {arm: column(shares, a) for a, arm in enumerate(config.arms)},
+            "cumulative_mean": {arm: column(means, a) for a, arm in enumerate(config.arms)},
+            "tail": [{"decision_id": d, "time": t, "arm": config.arms[a], "propensity": p, "served_by": s, "reward": r}
+                     for d, t, a, p, s, r in numbers["tail"]]}
+
+
 # -- the log --------------------------------------------------------------------------------------
 def log_rows(db, service, name: str, rewarded_only: bool = False) -> tuple[list[str], list[list]]:
     """(columns, rows) of every decision: decision_id, time, arm (index), propensity, reward and one

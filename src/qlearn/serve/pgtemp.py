@@ -55,7 +55,10 @@ class Cluster:
         self._ctl("-m", mode, "-w", "stop", check=False)
 
     def restart(self) -> None:
-        self._ctl("-m", "fast", "-w", "restart")
+        """As `pg_ctl restart -m fast`, in two steps: pg_ctl's own restart would give the new server
+        its output pipe (no log file), and a captured run would then never end."""
+        self.stop("fast")
+        self.start()
 
 
 @contextlib.contextmanager

@@ -33,7 +33,7 @@ from qlearn.serve import key_store
 from qlearn.serve.database import Database, first_line, is_outage, placeholders
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
 from qlearn.serve.keys import KeyInfo, Refused, authorize
-from qlearn.serve.learner import Learner, settle_heap
+from qlearn.serve.learner import BUCKETS, Learner, settle_heap
 from qlearn.serve.schema import migrate
 
 MAX_BATCH = 2048
@@ -116,19 +116,21 @@ class Service:
 
     # -- warming (a worker thread) ----------------------------------------------------------------
     def warm_later(self, runtime: Runtime) -> concurrent.futures.Future:
-        """Compile the runtime's programs on the warming thread (once); the future is done when it can serve."""
+        """Compile the runtime's programs on the warming thread (once): the future is done when the
+        smallest padded size is ready and it can serve; the larger sizes follow on the same thread."""
         future = self._warming.get(runtime.id)
         if future is None:
-            future = self._warming[runtime.id] = self._warmer.submit(self._warm, runtime)
+            future = self._warming[runtime.id] = self._warmer.submit(self._warm, runtime, BUCKETS[:1])
+            self._warmer.submit(self._warm, runtime, BUCKETS[1:])
         return future
 
     @staticmethod
-    def _warm(runtime: Runtime) -> None:
+    def _warm(runtime: Runtime, sizes: tuple[int, ...]) -> None:
         try:
-            runtime.learner.warm()
+            runtime.learner.warm(sizes)
         except Exception:  # it still serves, compiling on first use, rather than never
             log.exception("qlearn serve: warming experiment %s failed; it compiles on first use", runtime.config.name)
-            runtime.learner.warmed = True
+            runtime.learner.ready = runtime.learner.ready or BUCKETS
 
     async def until_warm(self, name: str) -> None:
         """Wait (without blocking the event loop) until experiment `name` has its programs."""
@@ -207,7 +209,7 @@ class Service:
         except Exception as error:
             self._lost(error)
             return False
-        log.warning("qlearn serve: reconnected to the database after an outage (%s)", self.outage)
+        log.warning("qlearn serve: reconnected to the database (the outage's last error: %s)", self.outage)
         self.outage, self._retry_wait = None, self.RETRY_FIRST
         return True
 
