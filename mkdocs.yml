@@ -80,6 +80,7 @@ nav:
       - Train on any Gymnasium env: how-to/gymnasium-env.md
       - Resume an interrupted run: how-to/resume.md
       - Watch an agent, make a GIF: how-to/watch.md
+      - Run qlearn serve in production: how-to/serve-production.md
   - Explanations:
       - explanations/index.md
       - One compiled program: explanations/one-program.md

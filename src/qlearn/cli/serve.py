@@ -168,12 +168,12 @@ def list_keys(
     from rich.table import Table
 
     table = Table(title=f"{len(keys)} key{'s' if len(keys) != 1 else ''}", title_justify="left")
-    for column in ("id", "role", "experiment", "rate limit", "created", "expires", "revoked"):
-        table.add_column(column)
+    for column in ("id", "role", "experiment", "rate limit", "expires", "revoked"):
+        table.add_column(column, no_wrap=column == "id")
     for key in keys:
         table.add_row(key["id"], key["role"], key["experiment"] or "(all)",
                       "server's" if key["rate_limit"] is None else f"{key['rate_limit']:g}/s",
-                      _when(key["created"]), _when(key["expires"]), _when(key["revoked"]))
+                      _when(key["expires"]), _when(key["revoked"]))
     console.print(table)
 
 

@@ -8,10 +8,12 @@
     decision = client.decide("homepage-ads", context={...})
     client.reward(decision["decision_id"], 1)
 
-The pieces: `app` (the HTTP shell), `service` (the database thread and its micro-batches),
-`learner` (the strategy state and its compiled select / probs / update), `database` and `schema`
-(SQLite or PostgreSQL, versioned), `keys`, `experiments`, `operations`, `stats`, `metrics`,
-`client`, `rehearsal` (`qlearn bandit simulate --against URL`) and `cli`.
+The pieces: `app` (the HTTP shell, the dashboard at `/`), `service` (the database thread, its
+micro-batches, reconnection, the warming thread), `learner` (the strategy state and its compiled
+select / probs / update), `database` and `schema` (SQLite or PostgreSQL, versioned), `keys` and
+`key_store` (roles, ids, revocation), `experiments` (settings and limits), `operations`, `stats`,
+`metrics`, `connections` (head timeouts), `client`, `rehearsal` (`qlearn bandit simulate
+--against URL`), `pgtemp` (throwaway PostgreSQL clusters) and the vendored `static/` assets.
 """
 
 

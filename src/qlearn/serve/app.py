@@ -106,6 +106,15 @@ def _sentence(error: dict) -> str:
         return f"the field {where!r} is not known here."
     if kind == "finite_number":
         return f"{where} must be a finite number (NaN and Infinity are refused)."
+    given = repr(error.get("input"))[:60]
+    if kind in ("float_type", "int_type", "int_from_float"):
+        number = "whole number" if kind != "float_type" else "number"
+        return f"{where} must be a JSON {number}, not a string or true/false; got {given}."
+    if kind in ("string_type", "bool_type", "list_type", "dict_type"):
+        return f"{where} must be a JSON {kind.split('_')[0].replace('dict', 'object')}; got {given}."
+    if kind == "string_pattern_mismatch" and where.endswith("decision_id"):
+        return (f"{where} must be 1 to 200 letters, digits, '.', '_', '~' or '-', starting with a letter or "
+                f"digit (the reward URL carries it as is); got {given}.")
     return f"{where}: {message[0].lower() + message[1:]}."
 
 
