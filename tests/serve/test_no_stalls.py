@@ -28,7 +28,8 @@ def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created
         client = httpx.Client(base_url=server.url, headers=headers, timeout=120)
         first = client.post("/v1/experiments", json={"name": "first", "arms": ["a", "b", "c"], "strategy": "thompson"})
         assert first.status_code == 201, first.text
-        latencies, failures, stop = [], [], threading.Event()
+        latencies, moments, failures, stop = [], [], [], threading.Event()
+        phases = {}  # phase -> (start, end) in perf_counter seconds
 
         def tick():
             with httpx.Client(base_url=server.url, headers={"Authorization": f"Bearer {writer}"}, timeout=10) as ticker:
@@ -36,6 +37,7 @@ def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created
                     started = time.perf_counter()
                     answer = ticker.post("/v1/experiments/first/decisions", json={})
                     latencies.append(time.perf_counter() - started)
+                    moments.append(started)
                     if answer.status_code != 200:
                         failures.append(answer.text)
                     time.sleep(0.02)
@@ -44,14 +46,20 @@ def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created
         thread.start()
         time.sleep(0.5)
         features = ["age", "visits", "mobile"]
+        phases["create"] = [time.perf_counter()]
         created = client.post("/v1/experiments", json={"name": "second", "arms": [f"ad-{i}" for i in range(7)],
                                                       "strategy": "linucb:0.5", "features": features})
         assert created.status_code == 201, created.text
+        phases["create"].append(time.perf_counter())
+        phases["show"] = [time.perf_counter()]
         shown = client.get("/v1/experiments/second")
+        phases["show"].append(time.perf_counter())
+        phases["batch"] = [time.perf_counter()]
         assert shown.status_code == 200 and len(shown.json()["arms"]) == 7
         batch = client.post("/v1/experiments/second/decisions/batch", headers={"Authorization": f"Bearer {writer}"},
                             json={"decisions": [{"context": {"age": i % 70, "visits": i % 9, "mobile": i % 2}}
                                                 for i in range(1000)]})
+        phases["batch"].append(time.perf_counter())
         assert batch.status_code == 200 and len(batch.json()["decisions"]) == 1000
         assert client.get("/v1/experiments/second").json()["decisions"] == 1000
         time.sleep(0.5)
@@ -59,8 +67,10 @@ def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created
         thread.join(timeout=30)
         assert failures == []
         assert len(latencies) > 20
-        slowest = sorted(latencies)[-5:]
-        print(f"ticker: {len(latencies)} decisions, slowest {[round(s * 1e3, 1) for s in slowest]} ms")
-        assert max(latencies) < LIMIT_SECONDS, f"slowest answers (ms): {[round(s * 1e3, 1) for s in slowest]}"
+        slow = [(round(latency * 1e3, 1), next((p for p, (a, b) in phases.items() if a - latency <= moment <= b), "-"))
+                for moment, latency in zip(moments, latencies) if latency >= LIMIT_SECONDS]
+        print(f"ticker: {len(latencies)} decisions, slowest {sorted(latencies)[-5:]} s; phases "
+              f"{ {p: round(b - a, 2) for p, (a, b) in phases.items()} } s")
+        assert slow == [], f"answers over {LIMIT_SECONDS * 1e3:g} ms (ms, during): {slow}"
     finally:
         server.terminate()

@@ -305,6 +305,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     return app
 
 
+SWITCH_INTERVAL = 0.001  # seconds a thread holds the GIL before another may take it (Python's default: 0.005)
 HEALTH_TIMEOUT = 2.0  # seconds the database thread has to answer /healthz
 STATIC = Path(__file__).resolve().parent / "static"
 OPEN_PATHS = ("/healthz", "/readyz", "/metrics")  # the endpoints that need no key
@@ -387,6 +388,11 @@ def _body_doc(model: type[Strict], required: bool = False) -> dict:
 
 def app_from_env() -> FastAPI:
     """The app `qlearn serve` starts in each uvicorn worker, configured by QLEARN_SERVE_* variables."""
+    import sys
+
+    # The warming thread traces programs in Python while requests are answered: hand the GIL
+    # over every millisecond (not 5), so an answer waits at most that long for a turn.
+    sys.setswitchinterval(SWITCH_INTERVAL)
     return create_app(os.environ.get("QLEARN_SERVE_DB"),
                       rate_limit=float(os.environ.get("QLEARN_SERVE_RATE_LIMIT", DEFAULT_RATE_LIMIT)),
                       max_body=int(os.environ.get("QLEARN_SERVE_MAX_BODY", DEFAULT_MAX_BODY)),

@@ -130,6 +130,37 @@ def _uniform_program():
     return jax.jit(decide)
 
 
+PRECOMPILE_TIMEOUT = 600.0  # seconds the compiling child process may take
+
+
+def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bool:
+    """Compile the experiment's programs at `sizes` in a child process, which leaves them in the
+    persistent compilation cache; True if it did. The server's own `warm` then only traces them and
+    loads them from the cache (Thompson sampling's 1,024-draw select: 0.4 s instead of 8 s).
+
+    Why a process: XLA's compile releases the GIL, but on a busy machine its CPU time and the
+    tracing around it still delayed answers by hundreds of milliseconds; a child process has its
+    own GIL. Without a writable cache (QLEARN_NO_CACHE, a read-only home) it does nothing, and
+    `warm` compiles here on its thread as before."""
+    import os
+    import subprocess
+    import sys
+
+    from jax._src import config as jax_config
+
+    if jax_config.compilation_cache_dir.value is None:
+        return False
+    code = ("import sys\nfrom qlearn.serve.experiments import ExperimentConfig\n"
+            "from qlearn.serve.learner import Learner\n"
+            f"Learner(ExperimentConfig.from_json(sys.stdin.read())).warm({tuple(sizes)!r})\n")
+    try:
+        done = subprocess.run([sys.executable, "-c", code], input=config.to_json(), text=True, capture_output=True,
+                              timeout=PRECOMPILE_TIMEOUT, env=os.environ.copy())
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0
+
+
 class Learner:
     """One experiment's strategy state; `learned` counts the rewards folded into it."""
 
@@ -139,16 +170,36 @@ class Learner:
         self.strategy = strategy_of(config.strategy, self.contextual)
         # A contextual model reads the features and a constant 1 (its intercept), as offline evaluation does.
         self.width = len(config.features) + 1 if self.contextual else 0
-        self.state = (self.strategy.init(config.n_arms, self.width) if self.contextual
-                      else self.strategy.init(config.n_arms))
+        # The state and key are made on first use (`warm`, on the warming thread): a new shape's
+        # init runs eager JAX operations, each compiled once, about a second the serving thread
+        # must not spend.
+        self._state, self._key = None, None
         self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
-        seed = secrets.randbits(63) if seed is None else seed
-        self.key = jax.random.key(seed)
-        self.rng = np.random.default_rng(seed)  # the host's draws (the minimum weight's mixing)
+        self.seed = secrets.randbits(63) if seed is None else seed
+        self.rng = np.random.default_rng(self.seed)  # the host's draws (the minimum weight's mixing)
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
         self.ready: tuple[int, ...] = ()  # the padded sizes `warm` compiled (empty: compile on first use)
+
+    @property
+    def state(self):
+        """The strategy's state (a pytree), made on first use."""
+        if self._state is None:
+            self._state = (self.strategy.init(self.config.n_arms, self.width) if self.contextual
+                           else self.strategy.init(self.config.n_arms))
+        return self._state
+
+    @state.setter
+    def state(self, value) -> None:
+        self._state = value
+
+    @property
+    def key(self):
+        """The experiment's JAX key (decisions fold their call counter into it), made on first use."""
+        if self._key is None:
+            self._key = jax.random.key(self.seed)
+        return self._key
 
     def policy(self) -> str:
         """Which policy serves now: the mode, then the burn-in."""
@@ -251,10 +302,14 @@ class Learner:
                 if self.contextual or size == BUCKETS[0]:
                     jax.block_until_ready(probs(state, self.key, 0, t, matrix))
             self.ready = tuple(sorted({*self.ready, size}))  # one assignment: the database thread reads it
+        # The compiles' objects live as long as the process: out of the collector's sight, as at
+        # start-up (`settle_heap`), but without its full collection, which would pause every thread.
+        gc.freeze()
 
     def arm_counts(self) -> dict | None:
-        """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""
-        counts = getattr(self.state, "counts", None)
+        """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts
+        only; None before the state is made, which is never done here)."""
+        counts = getattr(self._state, "counts", None)
         if counts is None or np.ndim(counts) != 1:
             return None
         return {"counts": np.asarray(counts, np.float64).tolist(), "sums": np.asarray(self.state.sums, np.float64).tolist()}

@@ -33,7 +33,7 @@ from qlearn.serve import key_store
 from qlearn.serve.database import Database, first_line, is_outage, placeholders
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
 from qlearn.serve.keys import KeyInfo, Refused, authorize
-from qlearn.serve.learner import BUCKETS, Learner, settle_heap
+from qlearn.serve.learner import BUCKETS, Learner, precompile_elsewhere, settle_heap
 from qlearn.serve.schema import migrate
 
 MAX_BATCH = 2048
@@ -127,7 +127,8 @@ class Service:
     @staticmethod
     def _warm(runtime: Runtime, sizes: tuple[int, ...]) -> None:
         try:
-            runtime.learner.warm(sizes)
+            precompile_elsewhere(runtime.config, sizes)  # the compiles themselves, in another process
+            runtime.learner.warm(sizes)  # here: tracing, and the programs loaded from the cache
         except Exception:  # it still serves, compiling on first use, rather than never
             log.exception("qlearn serve: warming experiment %s failed; it compiles on first use", runtime.config.name)
             runtime.learner.ready = runtime.learner.ready or BUCKETS
