@@ -18,6 +18,10 @@ from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
 from qlearn.errors import QlearnError
 
 DB_HELP = "SQLite file (default qlearn-serve.sqlite here) or a postgresql://user@host/dbname URL."
+# The key commands' shared parameters (Typer reads these defaults afresh for each command).
+DB_OPTION = typer.Option(None, help=DB_HELP)
+JSON_OPTION = typer.Option(False, "--json", help=JSON_HELP)
+KEY_ID = typer.Argument(..., help="The key's public id (qlearn serve keys list).")
 serve_app = typer.Typer(add_completion=False, invoke_without_command=True, rich_markup_mode="rich",
                         help="Serve bandit decisions live over HTTP, learning from rewards as they arrive.")
 keys_app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -136,12 +140,12 @@ def _when(seconds: float | None) -> str:
 @keys_app.command("create")
 @friendly
 def create_key(
-    db: Optional[str] = typer.Option(None, help=DB_HELP),
+    db: Optional[str] = DB_OPTION,
     role: str = typer.Option(..., help="admin (experiments and keys), writer (decide and reward) or reader."),
     experiment: Optional[str] = typer.Option(None, help="Bind the key to this one (existing) experiment."),
     rate_limit: Optional[float] = typer.Option(None, help="This key's requests a second (default: the server's)."),
     expires_in: Optional[str] = typer.Option(None, help="The key stops working after this long: 90d, 12h, 30m, 3600."),
-    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    as_json: bool = JSON_OPTION,
 ):
     """Create an API key; it is printed once and stored only as a hash."""
     from qlearn.serve import key_store
@@ -154,11 +158,8 @@ def create_key(
 
 @keys_app.command("list")
 @friendly
-def list_keys(
-    db: Optional[str] = typer.Option(None, help=DB_HELP),
-    revoked: bool = typer.Option(False, "--revoked", help="Show revoked keys too."),
-    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
-):
+def list_keys(db: Optional[str] = DB_OPTION, revoked: bool = typer.Option(False, "--revoked", help="Show revoked keys too."),
+              as_json: bool = JSON_OPTION):
     """List the keys by their public ids (the secrets are never shown again)."""
     from qlearn.serve import key_store
 
@@ -179,11 +180,7 @@ def list_keys(
 
 @keys_app.command("revoke")
 @friendly
-def revoke_key(
-    key_id: str = typer.Argument(..., help="The key's public id (qlearn serve keys list)."),
-    db: Optional[str] = typer.Option(None, help=DB_HELP),
-    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
-):
+def revoke_key(key_id: str = KEY_ID, db: Optional[str] = DB_OPTION, as_json: bool = JSON_OPTION):
     """Revoke a key: every server refuses it within half a second."""
     from qlearn.serve import key_store
 
@@ -195,11 +192,7 @@ def revoke_key(
 
 @keys_app.command("rotate")
 @friendly
-def rotate_key(
-    key_id: str = typer.Argument(..., help="The key's public id (qlearn serve keys list)."),
-    db: Optional[str] = typer.Option(None, help=DB_HELP),
-    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
-):
+def rotate_key(key_id: str = KEY_ID, db: Optional[str] = DB_OPTION, as_json: bool = JSON_OPTION):
     """Replace a key by a new one with the same role, experiment, rate limit and expiry; the old one is revoked."""
     from qlearn.serve import key_store
 

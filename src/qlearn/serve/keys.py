@@ -66,26 +66,26 @@ def key_id(hashed: str) -> str:
     return hashed[:ID_LENGTH]
 
 
+def _positive(value, most: float) -> bool:
+    """Whether `value` is a number (not a boolean), finite, above 0 and at most `most`."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value) \
+        and 0 < value <= most
+
+
 def check_rate_limit(rate: float | None) -> float | None:
     """A key's own rate limit: None (the server's) or a finite number of requests a second above 0."""
-    if rate is None:
-        return None
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) \
-            or not 0 < rate <= MAX_RATE_LIMIT:
+    if rate is not None and not _positive(rate, MAX_RATE_LIMIT):
         raise Refused(422, f"rate_limit must be a number of requests a second above 0 and at most "
                            f"{MAX_RATE_LIMIT:,.0f}, got {rate!r}; leave it out for the server's limit.")
-    return float(rate)
+    return None if rate is None else float(rate)
 
 
 def check_expiry(seconds: float | None) -> float | None:
     """A key's lifetime in seconds from now: None (no expiry) or a finite number above 0, up to 10 years."""
-    if seconds is None:
-        return None
-    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds) \
-            or not 0 < seconds <= MAX_EXPIRY_SECONDS:
+    if seconds is not None and not _positive(seconds, MAX_EXPIRY_SECONDS):
         raise Refused(422, f"expires_in_seconds must be above 0 and at most ten years ({MAX_EXPIRY_SECONDS:,.0f}), "
                            f"got {seconds!r}; leave it out for a key that does not expire.")
-    return float(seconds)
+    return None if seconds is None else float(seconds)
 
 
 def check_role(role: str) -> str:

@@ -131,6 +131,13 @@ def _uniform_program():
 
 
 PRECOMPILE_TIMEOUT = 600.0  # seconds the compiling child process may take
+_COMPILED: set = set()  # the program sets `warm` compiled in this process (`_program_set`)
+
+
+def _program_set(config: ExperimentConfig, size: int) -> tuple:
+    """What decides which programs an experiment's `warm` compiles at one padded size."""
+    return (config.strategy, config.contextual, config.n_arms, len(config.features), config.mode,
+            config.burn_in > 0, size)
 
 
 def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bool:
@@ -148,6 +155,9 @@ def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bo
 
     from jax._src import config as jax_config
 
+    sizes = tuple(size for size in sizes if _program_set(config, size) not in _COMPILED)
+    if not sizes:
+        return True  # this process has them already (another experiment of the same shape)
     if jax_config.compilation_cache_dir.value is None:
         return False
     code = ("import sys\nfrom qlearn.serve.experiments import ExperimentConfig\n"
@@ -302,6 +312,7 @@ class Learner:
                 if self.contextual or size == BUCKETS[0]:
                     jax.block_until_ready(probs(state, self.key, 0, t, matrix))
             self.ready = tuple(sorted({*self.ready, size}))  # one assignment: the database thread reads it
+            _COMPILED.add(_program_set(self.config, size))
         # The compiles' objects live as long as the process: out of the collector's sight, as at
         # start-up (`settle_heap`), but without its full collection, which would pause every thread.
         gc.freeze()
