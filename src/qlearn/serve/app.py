@@ -246,7 +246,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     async def decide(name: str, request: Request):
         await allowed(request, "writer", name)
         body = _parse(DecisionBody, await request.body())
-        answers = await service.submit("decide", name, [(body.decision_id, body.context)])
+        answers = await service.submit_when_warm("decide", name, [(body.decision_id, body.context)])
         return json_response(answers[0])
 
     @app.post("/v1/experiments/{name}/decisions/batch", tags=["decisions"])
@@ -254,13 +254,13 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         await allowed(request, "writer", name, cost=len(body.decisions))
         requests = [(d.decision_id, d.context) for d in body.decisions]
         # Ready bytes: FastAPI's jsonable_encoder took tens of ms for 1,000 answers, on the event loop.
-        return json_response({"decisions": await service.submit("decide", name, requests)})
+        return json_response({"decisions": await service.submit_when_warm("decide", name, requests)})
 
     @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
     async def reward(decision_id: str, request: Request):
         info = await allowed(request, "writer")  # the experiment's own check is the service's
         body = _parse(RewardBody, await request.body())
-        return json_response(await service.submit("reward", info, decision_id, body.value))
+        return json_response(await service.submit_when_warm("reward", info, decision_id, body.value))
 
     @app.get("/v1/experiments/{name}/log", tags=["experiments"])
     async def export_log(name: str, request: Request, format: str = "csv", rewarded: bool = False):

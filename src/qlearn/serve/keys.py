@@ -51,6 +51,16 @@ class Refused(QlearnError):
         self.headers = headers or {}
 
 
+class Warming(Refused):
+    """A 503 for work on an experiment whose programs are still compiling here; the HTTP shell
+    waits for them (`Service.until_warm`) and submits the work again rather than answer it."""
+
+    def __init__(self, experiment: str):
+        super().__init__(503, f"experiment {experiment!r} is warming up (compiling its programs); retry in 1 s.",
+                         {"Retry-After": "1"})
+        self.experiment = experiment
+
+
 def new_key() -> str:
     """A fresh random API key."""
     return PREFIX + secrets.token_urlsafe(32)

@@ -32,7 +32,7 @@ import numpy as np
 from qlearn.serve import key_store
 from qlearn.serve.database import Database, first_line, is_outage, placeholders
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
-from qlearn.serve.keys import KeyInfo, Refused, authorize
+from qlearn.serve.keys import KeyInfo, Refused, Warming, authorize
 from qlearn.serve.learner import BUCKETS, Learner, precompile_elsewhere, settle_heap
 from qlearn.serve.schema import migrate
 
@@ -141,11 +141,10 @@ class Service:
             await asyncio.wrap_future(future)
 
     def _refuse_cold(self, runtime: Runtime) -> None:
-        """A 503 for work on an experiment still warming (created by another process a moment ago)."""
+        """`Warming` for work on an experiment still warming (created by another process a moment ago)."""
         if not runtime.learner.warmed:
             self.warm_later(runtime)
-            raise Refused(503, f"experiment {runtime.config.name!r} is warming up (compiling its programs); "
-                               f"retry in 1 s.", {"Retry-After": "1"})
+            raise Warming(runtime.config.name)
 
     def _run(self) -> None:
         try:
@@ -237,6 +236,15 @@ class Service:
         future = asyncio.get_running_loop().create_future()
         self.queue.put(Work(kind, payload, future))
         return await future
+
+    async def submit_when_warm(self, kind: str, *payload):
+        """`submit`, but work that met an experiment still warming here (one another process just
+        created) waits for its programs, then goes again: the request waits, no thread does."""
+        try:
+            return await self.submit(kind, *payload)
+        except Warming as cold:
+            await self.until_warm(cold.experiment)
+            return await self.submit(kind, *payload)
 
     async def key_info(self, key_hash: str) -> KeyInfo | None:
         """The key's row, cached for `key_cache_seconds` (known keys only, a bounded LRU), so a key
