@@ -160,7 +160,9 @@ def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bo
         return True  # this process has them already (another experiment of the same shape)
     if jax_config.compilation_cache_dir.value is None:
         return False
-    code = ("import sys\nfrom qlearn.serve.experiments import ExperimentConfig\n"
+    # The child runs at the lowest CPU priority: on a machine with few cores its compile must take
+    # only what the serving process leaves, never the time its answers need.
+    code = ("import os, sys\nos.nice(19)\nfrom qlearn.serve.experiments import ExperimentConfig\n"
             "from qlearn.serve.learner import Learner\n"
             f"Learner(ExperimentConfig.from_json(sys.stdin.read())).warm({tuple(sizes)!r})\n")
     try:
