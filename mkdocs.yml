@@ -86,6 +86,7 @@ nav:
       - Resume an interrupted run: how-to/resume.md
       - Watch an agent, make a GIF: how-to/watch.md
       - Serve a bandit live: how-to/serve.md
+      - Run qlearn serve in production: how-to/serve-production.md
   - Explanations:
       - explanations/index.md
       - One compiled program: explanations/one-program.md

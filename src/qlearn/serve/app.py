@@ -5,10 +5,16 @@ page at `/docs` is generated from the same types that check the requests, and a 
 (JSON's NaN or Infinity) is refused by the model. FastAPI runs on Starlette, so the bare endpoint
 of `benchmarks/serve_load.py` is measured on the very same stack.
 
-Every error is `{"error": "one sentence"}` with its status: 401 no or unknown key, 403 wrong role
-or another experiment's key, 404 unknown experiment or decision, 409 a conflict (a name taken, a
-different reward for a rewarded decision, a paused experiment), 413 a body over the limit, 422 a
-bad field, 429 the key's rate limit.
+Every error is `{"error": "one sentence"}` with its status: 401 no, unknown, revoked or expired
+key, 403 wrong role or another experiment's key, 404 unknown experiment, decision or key, 409 a
+conflict (a name taken, a different reward for a rewarded decision, a paused experiment), 413 a
+body over the limit, 422 a bad field, 429 the key's rate limit, 503 the database unavailable or
+an experiment still warming (with Retry-After), and 500 only for a bug, whose sentence carries
+the request id its log line has (every answer carries it in `X-Request-Id`).
+
+`/` is the live dashboard, `/docs` Swagger UI (both from files vendored in the package, so they
+work offline), `/healthz` whether the database answers, `/readyz` whether every active
+experiment is warm too.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from pathlib import Path
 from typing import Optional
 
 from fastapi import FastAPI, Request
@@ -25,8 +32,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from qlearn.errors import QlearnError
-from qlearn.serve import operations
-from qlearn.serve.experiments import parse_config
+from qlearn.serve import key_store, operations
+from qlearn.serve.experiments import CONTEXT_LIMIT, DECISION_ID, parse_config
 from qlearn.serve.keys import RateLimiter, Refused, authorize, bearer, key_hash
 from qlearn.serve.metrics import Metrics, Middleware
 from qlearn.serve.service import Service
@@ -38,7 +45,9 @@ HOT_PATHS = ("/v1/experiments/{name}/decisions", "/v1/decisions/{decision_id}/re
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    """Strict types: a JSON string or boolean is never coerced into a number (nor a number into a string)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class ExperimentBody(Strict):
@@ -62,9 +71,11 @@ class ExperimentBody(Strict):
 
 
 class DecisionBody(Strict):
-    context: Optional[dict[str, float]] = Field(default=None, description="Feature name to number.")
-    decision_id: Optional[str] = Field(default=None, min_length=1, max_length=200,
-                                       description="Your id; the same id again returns the same answer.")
+    context: Optional[dict[str, float]] = Field(default=None, description="Feature name to number, each within "
+                                                f"+-{CONTEXT_LIMIT:g}.")
+    decision_id: Optional[str] = Field(default=None, pattern=DECISION_ID, description="Your id (1 to 200 letters, "
+                                       "digits, '.', '_', '~' or '-', starting with a letter or digit: what the "
+                                       "reward URL carries as is); the same id again returns the same answer.")
 
 
 class BatchBody(Strict):
@@ -78,7 +89,9 @@ class RewardBody(Strict):
 class KeyBody(Strict):
     role: str = Field(description="admin, writer or reader.")
     experiment: Optional[str] = Field(default=None, description="Bind the key to this experiment only.")
-    rate_limit: Optional[float] = Field(default=None, description="Requests a second (default: the server's).")
+    rate_limit: Optional[float] = Field(default=None, description="Requests a second, above 0 (default: the server's).")
+    expires_in_seconds: Optional[float] = Field(default=None, description="The key stops working this many seconds "
+                                                "from now (default: never).")
 
 
 def _sentence(error: dict) -> str:
@@ -93,6 +106,15 @@ def _sentence(error: dict) -> str:
         return f"the field {where!r} is not known here."
     if kind == "finite_number":
         return f"{where} must be a finite number (NaN and Infinity are refused)."
+    given = repr(error.get("input"))[:60]
+    if kind in ("float_type", "int_type", "int_from_float"):
+        number = "whole number" if kind != "float_type" else "number"
+        return f"{where} must be a JSON {number}, not a string or true/false; got {given}."
+    if kind in ("string_type", "bool_type", "list_type", "dict_type"):
+        return f"{where} must be a JSON {kind.split('_')[0].replace('dict', 'object')}; got {given}."
+    if kind == "string_pattern_mismatch" and where.endswith("decision_id"):
+        return (f"{where} must be 1 to 200 letters, digits, '.', '_', '~' or '-', starting with a letter or "
+                f"digit (the reward URL carries it as is); got {given}.")
     return f"{where}: {message[0].lower() + message[1:]}."
 
 
@@ -112,12 +134,15 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         finally:
             service.stop()  # in-flight requests are answered first: uvicorn drains before this
 
-    app = FastAPI(title="qlearn serve", version="1", lifespan=lifespan,
+    app = FastAPI(title="qlearn serve", version="1", lifespan=lifespan, docs_url=None, redoc_url=None,
                   description="Live bandit decisions learned from rewards as they arrive.")
+    _offline_docs(app)
     app.state.service = service
     metrics = Metrics(service, max_body)
 
     async def allowed(request: Request, needed: str, experiment: str | None = None, cost: int = 1):
+        """The key's info if it has the role `needed` for `experiment` (None: whatever the key is
+        bound to; the key endpoints check the scope themselves), within its rate limit."""
         hashed = key_hash(bearer(request.headers.get("authorization")))
         info = await service.key_info(hashed)
         authorize(info, needed, experiment if experiment is not None else getattr(info, "experiment", None))
@@ -142,9 +167,28 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
                    405: f"{request.method} is not allowed on {request.url.path}; see /docs."}
         return JSONResponse({"error": message.get(error.status_code, str(error.detail))}, error.status_code)
 
-    @app.get("/healthz", tags=["operations"])
+    dashboard = (STATIC / "dashboard" / "index.html").read_bytes()
+
+    @app.get("/", include_in_schema=False)
+    async def dashboard_page():
+        """The live dashboard: plain HTML and the vendored uPlot; its script reads the JSON API with
+        the reader key the page asks for (kept in the browser tab's session storage only)."""
+        return Response(dashboard, media_type="text/html; charset=utf-8")
+
+    @app.get("/healthz", tags=["operations"], summary="Whether the database answers (503 if not)")
     async def healthz():
-        return {"status": "ok"}
+        return await _health(service)
+
+    @app.get("/readyz", tags=["operations"], summary="Whether the database answers and every active experiment is warm")
+    async def readyz():
+        answer = await _health(service)
+        if answer.status_code != 200:
+            return answer
+        warming = service.warming()
+        if warming:
+            return JSONResponse({"status": "warming", "database": "reachable", "warming": warming}, 503,
+                                headers={"Retry-After": "1"})
+        return JSONResponse({"status": "ready", "database": "reachable"})
 
     @app.get("/metrics", tags=["operations"], response_class=PlainTextResponse)
     async def prometheus():
@@ -155,23 +199,41 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         await allowed(request, "admin", body.name)
         given = body.model_dump(exclude_unset=True)
         config = parse_config({k: v for k, v in given.items() if v is not None or k == "default_reward"})
-        return await service.submit("call", operations.create_experiment, config)
+        created = await service.submit("call", operations.create_experiment, config)
+        await service.until_warm(config.name)  # compiled on the warming thread; nothing else waits
+        return created
 
     @app.get("/v1/experiments", tags=["experiments"])
     async def list_experiments(request: Request):
         info = await allowed(request, "reader")
         return {"experiments": await service.submit("call", operations.list_experiments, info.experiment)}
 
+    async def off_thread(function, *args):
+        """`function(*args)` on the statistics pool: neither the event loop nor the database thread waits."""
+        import asyncio
+
+        return await asyncio.get_running_loop().run_in_executor(service.stats_pool, function, *args)
+
     @app.get("/v1/experiments/{name}", tags=["experiments"])
     async def show_experiment(name: str, request: Request):
         await allowed(request, "reader", name)
-        return await service.submit("call", operations.show_experiment, name)
+        return await off_thread(operations.describe, await service.submit("call", operations.experiment_numbers, name))
+
+    @app.get("/v1/experiments/{name}/timeline", tags=["experiments"])
+    async def show_timeline(name: str, request: Request):
+        """Served shares and cumulative means per arm over time (40 buckets since creation), and the log's tail."""
+        await allowed(request, "reader", name)
+        return await off_thread(operations.timeline, await service.submit("call", operations.timeline_numbers, name))
 
     for action in ("pause", "resume", "stop"):
         def change(action=action):
             async def endpoint(name: str, request: Request):
                 await allowed(request, "admin", name)
-                return await service.submit("call", operations.change_status, name, action)
+                report = None
+                if action == "stop":
+                    numbers = await service.submit("call", operations.experiment_numbers, name)
+                    report = await off_thread(operations.stop_report, numbers)
+                return await service.submit("call", operations.change_status, name, action, report)
             endpoint.__name__ = f"{action}_experiment"
             return endpoint
         app.post(f"/v1/experiments/{{name}}/{action}", tags=["experiments"],
@@ -184,20 +246,21 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
     async def decide(name: str, request: Request):
         await allowed(request, "writer", name)
         body = _parse(DecisionBody, await request.body())
-        answers = await service.submit("decide", name, [(body.decision_id, body.context)])
+        answers = await service.submit_when_warm("decide", name, [(body.decision_id, body.context)])
         return json_response(answers[0])
 
     @app.post("/v1/experiments/{name}/decisions/batch", tags=["decisions"])
     async def decide_batch(name: str, body: BatchBody, request: Request):
         await allowed(request, "writer", name, cost=len(body.decisions))
         requests = [(d.decision_id, d.context) for d in body.decisions]
-        return {"decisions": await service.submit("decide", name, requests)}
+        # Ready bytes: FastAPI's jsonable_encoder took tens of ms for 1,000 answers, on the event loop.
+        return json_response({"decisions": await service.submit_when_warm("decide", name, requests)})
 
     @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
     async def reward(decision_id: str, request: Request):
         info = await allowed(request, "writer")  # the experiment's own check is the service's
         body = _parse(RewardBody, await request.body())
-        return json_response(await service.submit("reward", info, decision_id, body.value))
+        return json_response(await service.submit_when_warm("reward", info, decision_id, body.value))
 
     @app.get("/v1/experiments/{name}/log", tags=["experiments"])
     async def export_log(name: str, request: Request, format: str = "csv", rewarded: bool = False):
@@ -206,21 +269,94 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
             raise Refused(422, f"format {format!r} is not one of csv, parquet.")
         columns, rows = await service.submit("call", operations.log_rows, name, rewarded)
         if format == "csv":
-            return Response(operations.to_csv(columns, rows), media_type="text/csv")
+            return Response(await off_thread(operations.to_csv, columns, rows), media_type="text/csv")
         try:
-            return Response(operations.to_parquet(columns, rows), media_type="application/vnd.apache.parquet")
+            return Response(await off_thread(operations.to_parquet, columns, rows),
+                            media_type="application/vnd.apache.parquet")
         except ImportError:
             raise Refused(422, "format parquet needs pyarrow on the server; ask for format=csv.") from None
 
+    # Keys: an admin bound to an experiment creates, lists, revokes and rotates only keys bound to
+    # that experiment (key_store decides), so no key can make one that opens more than it does.
     @app.post("/v1/keys", status_code=201, tags=["keys"])
     async def create_key(body: KeyBody, request: Request):
-        await allowed(request, "admin", body.experiment)
-        return await service.submit("call", operations.create_key, body.role, body.experiment, body.rate_limit)
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.create_key, body.role, body.experiment, body.rate_limit,
+                                    body.expires_in_seconds, admin)
+
+    @app.get("/v1/keys", tags=["keys"])
+    async def list_keys(request: Request, revoked: bool = False):
+        admin = await allowed(request, "admin")
+        return {"keys": await service.submit("call", key_store.list_keys, admin, revoked)}
+
+    @app.delete("/v1/keys/{key_id}", tags=["keys"])
+    async def revoke_key(key_id: str, request: Request):
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.revoke_key, key_id, admin)
+
+    @app.post("/v1/keys/{key_id}/rotate", status_code=201, tags=["keys"])
+    async def rotate_key(key_id: str, request: Request):
+        admin = await allowed(request, "admin")
+        return await service.submit("call", key_store.rotate_key, key_id, admin)
 
     # Starlette tries routes in order, and FastAPI put its /docs routes first: the hot ones go first.
     app.router.routes.sort(key=lambda route: getattr(route, "path", "") not in HOT_PATHS)
     app.add_middleware(Middleware, metrics=metrics)
     return app
+
+
+SWITCH_INTERVAL = 0.001  # seconds a thread holds the GIL before another may take it (Python's default: 0.005)
+HEALTH_TIMEOUT = 2.0  # seconds the database thread has to answer /healthz
+STATIC = Path(__file__).resolve().parent / "static"
+OPEN_PATHS = ("/healthz", "/readyz", "/metrics")  # the endpoints that need no key
+
+
+def _offline_docs(app: FastAPI) -> None:
+    """/docs from the vendored Swagger UI (works offline), and an OpenAPI schema that declares the
+    bearer key every endpoint but OPEN_PATHS needs (the page's Authorize button sends it)."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+    from fastapi.openapi.utils import get_openapi
+    from starlette.staticfiles import StaticFiles
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs():
+        return get_swagger_ui_html(openapi_url="/openapi.json", title="qlearn serve: API",
+                                   swagger_js_url="/static/swagger-ui/swagger-ui-bundle.js",
+                                   swagger_css_url="/static/swagger-ui/swagger-ui.css",
+                                   swagger_favicon_url="/static/swagger-ui/favicon-32x32.png")
+
+    def schema() -> dict:
+        if app.openapi_schema is None:
+            made = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            made.setdefault("components", {})["securitySchemes"] = {"bearer": {
+                "type": "http", "scheme": "bearer",
+                "description": "An API key (qlk_...) from qlearn serve keys create or POST /v1/keys."}}
+            made["security"] = [{"bearer": []}]
+            for path in OPEN_PATHS:
+                for operation in made["paths"].get(path, {}).values():
+                    operation["security"] = []
+            app.openapi_schema = made
+        return app.openapi_schema
+
+    app.openapi = schema
+
+
+async def _health(service: Service) -> JSONResponse:
+    """200 when the database thread answers a `SELECT 1` within HEALTH_TIMEOUT, else 503 saying why."""
+    import asyncio
+
+    try:
+        await asyncio.wait_for(service.submit("call", operations.ping), HEALTH_TIMEOUT)
+    except Refused as refusal:
+        return JSONResponse({"status": "unavailable", "database": "unreachable", "error": str(refusal)}, 503,
+                            headers=refusal.headers)
+    except asyncio.TimeoutError:
+        return JSONResponse({"status": "unavailable", "database": "not answering",
+                             "error": f"the database thread did not answer within {HEALTH_TIMEOUT:g} s (the "
+                                      f"database is slow or stuck)."}, 503, headers={"Retry-After": "1"})
+    return JSONResponse({"status": "ok", "database": "reachable"})
 
 
 def json_response(content, status: int = 200) -> Response:
@@ -252,6 +388,11 @@ def _body_doc(model: type[Strict], required: bool = False) -> dict:
 
 def app_from_env() -> FastAPI:
     """The app `qlearn serve` starts in each uvicorn worker, configured by QLEARN_SERVE_* variables."""
+    import sys
+
+    # The warming thread traces programs in Python while requests are answered: hand the GIL
+    # over every millisecond (not 5), so an answer waits at most that long for a turn.
+    sys.setswitchinterval(SWITCH_INTERVAL)
     return create_app(os.environ.get("QLEARN_SERVE_DB"),
                       rate_limit=float(os.environ.get("QLEARN_SERVE_RATE_LIMIT", DEFAULT_RATE_LIMIT)),
                       max_body=int(os.environ.get("QLEARN_SERVE_MAX_BODY", DEFAULT_MAX_BODY)),

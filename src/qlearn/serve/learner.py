@@ -9,8 +9,9 @@ A `Learner` holds a strategy's state and answers two batched calls, each one com
   order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
   rewards are committed.
 
-Batches are padded to a few fixed sizes, so a server compiles each program a handful of times,
-not once per batch size, and qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
+Batches are padded to a few fixed sizes (`BUCKETS`), compiled by `warm` on a worker thread: the
+experiment takes traffic once the smallest is ready, and a batch uses only the sizes compiled so
+far (in chunks), so no request ever waits for a compile; qlearn's compilation cache (`qlearn.cache`, configured when `qlearn`
 is imported) keeps them on disk, so a restarted or second server loads them instead. One compiled call costs about 50-200 us of dispatch here; the service
 shares it among every request of a micro-batch.
 """
@@ -33,9 +34,16 @@ BUCKETS = (16, 64, 256, 1024)
 POLICIES = ("strategy", "uniform", "baseline")
 
 
-def bucket(n: int) -> int:
-    """The smallest padded size holding n (n <= 1024)."""
-    return next(size for size in BUCKETS if size >= n)
+def chunks(n: int, ready: tuple[int, ...]) -> list[tuple[int, int, int]]:
+    """(start, count, padded size) of each compiled call that n items take, using only the
+    padded sizes in `ready` (those compiled so far): chunks of the largest one, each padded to the
+    smallest ready size that holds it. So a batch never waits for a size still compiling."""
+    top = max(ready)
+    plan = []
+    for start in range(0, n, top):
+        count = min(top, n - start)
+        plan.append((start, count, min(size for size in ready if size >= count)))
+    return plan
 
 
 def settle_heap() -> None:
@@ -122,6 +130,49 @@ def _uniform_program():
     return jax.jit(decide)
 
 
+PRECOMPILE_TIMEOUT = 600.0  # seconds the compiling child process may take
+_COMPILED: set = set()  # the program sets `warm` compiled in this process (`_program_set`)
+
+
+def _program_set(config: ExperimentConfig, size: int) -> tuple:
+    """What decides which programs an experiment's `warm` compiles at one padded size."""
+    return (config.strategy, config.contextual, config.n_arms, len(config.features), config.mode,
+            config.burn_in > 0, size)
+
+
+def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bool:
+    """Compile the experiment's programs at `sizes` in a child process, which leaves them in the
+    persistent compilation cache; True if it did. The server's own `warm` then only traces them and
+    loads them from the cache (Thompson sampling's 1,024-draw select: 0.4 s instead of 8 s).
+
+    Why a process: XLA's compile releases the GIL, but on a busy machine its CPU time and the
+    tracing around it still delayed answers by hundreds of milliseconds; a child process has its
+    own GIL. Without a writable cache (QLEARN_NO_CACHE, a read-only home) it does nothing, and
+    `warm` compiles here on its thread as before."""
+    import os
+    import subprocess
+    import sys
+
+    from jax._src import config as jax_config
+
+    sizes = tuple(size for size in sizes if _program_set(config, size) not in _COMPILED)
+    if not sizes:
+        return True  # this process has them already (another experiment of the same shape)
+    if jax_config.compilation_cache_dir.value is None:
+        return False
+    # The child runs at the lowest CPU priority: on a machine with few cores its compile must take
+    # only what the serving process leaves, never the time its answers need.
+    code = ("import os, sys\nos.nice(19)\nfrom qlearn.serve.experiments import ExperimentConfig\n"
+            "from qlearn.serve.learner import Learner\n"
+            f"Learner(ExperimentConfig.from_json(sys.stdin.read())).warm({tuple(sizes)!r})\n")
+    try:
+        done = subprocess.run([sys.executable, "-c", code], input=config.to_json(), text=True, capture_output=True,
+                              timeout=PRECOMPILE_TIMEOUT, env=os.environ.copy())
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0
+
+
 class Learner:
     """One experiment's strategy state; `learned` counts the rewards folded into it."""
 
@@ -131,15 +182,36 @@ class Learner:
         self.strategy = strategy_of(config.strategy, self.contextual)
         # A contextual model reads the features and a constant 1 (its intercept), as offline evaluation does.
         self.width = len(config.features) + 1 if self.contextual else 0
-        self.state = (self.strategy.init(config.n_arms, self.width) if self.contextual
-                      else self.strategy.init(config.n_arms))
+        # The state and key are made on first use (`warm`, on the warming thread): a new shape's
+        # init runs eager JAX operations, each compiled once, about a second the serving thread
+        # must not spend.
+        self._state, self._key = None, None
         self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
-        seed = secrets.randbits(63) if seed is None else seed
-        self.key = jax.random.key(seed)
-        self.rng = np.random.default_rng(seed)  # the host's draws (the minimum weight's mixing)
+        self.seed = secrets.randbits(63) if seed is None else seed
+        self.rng = np.random.default_rng(self.seed)  # the host's draws (the minimum weight's mixing)
         self.calls = 0
         self._probs, self._probs_stamp = None, None
         self.learned = 0
+        self.ready: tuple[int, ...] = ()  # the padded sizes `warm` compiled (empty: compile on first use)
+
+    @property
+    def state(self):
+        """The strategy's state (a pytree), made on first use."""
+        if self._state is None:
+            self._state = (self.strategy.init(self.config.n_arms, self.width) if self.contextual
+                           else self.strategy.init(self.config.n_arms))
+        return self._state
+
+    @state.setter
+    def state(self, value) -> None:
+        self._state = value
+
+    @property
+    def key(self):
+        """The experiment's JAX key (decisions fold their call counter into it), made on first use."""
+        if self._key is None:
+            self._key = jax.random.key(self.seed)
+        return self._key
 
     def policy(self) -> str:
         """Which policy serves now: the mode, then the burn-in."""
@@ -165,9 +237,8 @@ class Learner:
             probs[:, self.config.arm_index(self.config.baseline)] = 1.0
             return np.full(n, self.config.arm_index(self.config.baseline)), probs, policy
         arms, probs = [], []
-        for start in range(0, n, BUCKETS[-1]):
-            count = min(BUCKETS[-1], n - start)
-            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, bucket(count))
+        for start, count, size in chunks(n, self.ready or BUCKETS):
+            matrix = self._matrix(contexts[start:start + count] if self.width else None, count, size)
             self.calls += 1
             if policy == "uniform":
                 chosen, p = _uniform_program()(self._arm_counts(), self.key, self.calls, matrix)
@@ -187,9 +258,11 @@ class Learner:
         if self.contextual:
             return chosen, probs(self.state, self.key, self.calls, self.learned, matrix)
         # Without a context the probabilities depend on the state and t = rewards learned only, so
-        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch.
+        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch,
+        # by one program (it ignores the contexts: always given the smallest padded shape).
         if self._probs_stamp != self.learned:
-            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix), np.float64)
+            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix[:BUCKETS[0]]),
+                                     np.float64)
             self._probs_stamp = self.learned
         return chosen, np.broadcast_to(self._probs, (count, self.config.n_arms))
 
@@ -204,10 +277,7 @@ class Learner:
         """The state after updating on each (arm, reward[, context]) in order; not kept."""
         state = self.state
         learn = _programs(self.config.strategy, self.contextual)[2]
-        n = len(arms)
-        for start in range(0, n, BUCKETS[-1]):
-            count = min(BUCKETS[-1], n - start)
-            size = bucket(count)
+        for start, count, size in chunks(len(arms), self.ready or BUCKETS):
             padded_arms = np.zeros(size, np.int32)
             padded_arms[:count] = arms[start:start + count]
             padded_rewards = np.zeros(size, np.float32)
@@ -221,19 +291,38 @@ class Learner:
         self.state = state
         self.learned += count
 
-    def warm(self) -> None:
-        """Compile the programs of the two smallest batch sizes now, the ones light and moderate
-        traffic use (a server does this before it listens); larger ones compile when first needed."""
-        policy_before = self.calls
-        features = len(self.config.features)
-        for n in (1, BUCKETS[0] + 1):
-            self.decide(np.zeros((n, features)), n)
-            self.learned_state(np.zeros(n, np.int32), np.zeros(n), np.zeros((n, features)))
-        self._probs_stamp, self.calls = None, policy_before + 2
+    @property
+    def warmed(self) -> bool:
+        """Whether it may serve: its programs are compiled for at least the smallest padded size."""
+        return bool(self.ready)
+
+    def warm(self, sizes: tuple[int, ...] = BUCKETS) -> None:
+        """Compile every program the experiment runs at each padded size in `sizes` (on a worker
+        thread: `Service.warm_later`), and from then on use them. Reads the state, changes nothing
+        else, so it may run while the database thread serves this and other experiments."""
+        select, probs, learn = _programs(self.config.strategy, self.contextual)
+        state, t = self.state, self.learned
+        uniform = self.config.mode == "ab" or self.config.burn_in > 0
+        for size in sizes:
+            matrix = self._matrix(None, 0, size)
+            jax.block_until_ready(learn(state, np.zeros(size, np.int32), np.zeros(size, np.float32), matrix,
+                                        np.zeros(size, bool)))
+            if uniform:
+                jax.block_until_ready(_uniform_program()(self._arm_counts(), self.key, 0, matrix))
+            if self.config.mode == "bandit":
+                jax.block_until_ready(select(state, self.key, 0, t, matrix))
+                if self.contextual or size == BUCKETS[0]:
+                    jax.block_until_ready(probs(state, self.key, 0, t, matrix))
+            self.ready = tuple(sorted({*self.ready, size}))  # one assignment: the database thread reads it
+            _COMPILED.add(_program_set(self.config, size))
+        # The compiles' objects live as long as the process: out of the collector's sight, as at
+        # start-up (`settle_heap`), but without its full collection, which would pause every thread.
+        gc.freeze()
 
     def arm_counts(self) -> dict | None:
-        """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts only)."""
-        counts = getattr(self.state, "counts", None)
+        """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts
+        only; None before the state is made, which is never done here)."""
+        counts = getattr(self._state, "counts", None)
         if counts is None or np.ndim(counts) != 1:
             return None
         return {"counts": np.asarray(counts, np.float64).tolist(), "sums": np.asarray(self.state.sums, np.float64).tolist()}
