@@ -1,8 +1,8 @@
 """A real `qlearn serve` for the serve how-to, started and stopped by the docs build.
 
 The page's blocks talk to it as a reader would. `start()` creates an admin and a writer key with
-the function `qlearn serve keys create` calls (in this process, where JAX is loaded already; the
-command would start a Python and import JAX again for each key), starts `qlearn serve` on a free
+the function `qlearn serve keys create` calls (`qlearn.serve.key_store.create_key`, in this
+process: no second Python for each key), starts `qlearn serve` on a free
 127.0.0.1 port with an SQLite file in the build's scratch folder, waits for `/healthz`, and puts
 the address and the keys in $URL, $ADMIN and $WRITER, so that the page's curl lines and its Python
 read them from the environment. The build's hook calls `stop_all()` at its end (and on a failed
@@ -47,7 +47,7 @@ def _free_port() -> int:
 
 def create_key(db: str, role: str, experiment: str | None = None) -> str:
     """A new API key of `role` in the database `db`, as `qlearn serve keys create` makes it."""
-    from qlearn.serve import operations
+    from qlearn.serve import key_store
     from qlearn.serve.database import Database
     from qlearn.serve.schema import migrate
 
@@ -55,7 +55,7 @@ def create_key(db: str, role: str, experiment: str | None = None) -> str:
     try:
         migrate(database)
         with database.transaction():
-            return operations.create_key(database, None, role, experiment)["key"]
+            return key_store.create_key(database, None, role, experiment)["key"]
     finally:
         database.close()
 
