@@ -51,7 +51,7 @@ NEAR = 24
 
 def sentences(markdown: str) -> list[str]:
     """The page's sentences: prose joined per paragraph and split at sentence ends; each code line
-    on its own."""
+    and each table cell on its own."""
     units, paragraph, in_code = [], [], False
     for line in markdown.splitlines():
         if line.lstrip().startswith("```"):
@@ -61,6 +61,12 @@ def sentences(markdown: str) -> list[str]:
             continue
         if in_code:
             units.append(line)
+        elif line.lstrip().startswith("|"):
+            # A table row: each cell speaks for itself (a migration table puts the book's value and
+            # Gymnasium's side by side, and only one cell credits the book).
+            units.append(" ".join(paragraph))
+            paragraph = []
+            units.extend(cell.strip() for cell in line.strip().strip("|").split("|"))
         elif not line.strip() or re.match(r"\s*(?:[-*]|\d+\.) ", line) or line.startswith("#"):
             units.append(" ".join(paragraph))
             paragraph = [line]
@@ -152,6 +158,12 @@ def test_the_scanner_finds_planted_wrong_credits_and_passes_right_ones():
     # 0.1 for alpha and epsilon, 10,000 episodes and the macro's 0.1 are the table's; "The default
     # gamma of qlearn is 0.9" credits nothing to the book, and "qlearn's 2,000" says whose it is.
     assert not wrong_credits("# Taxi (chapter 4)\n\nThe book uses gamma {{book:4:gamma}} and 10,000 episodes.\n")
+    # In a table each cell is read alone: Gymnasium's cell beside the book's is not credited to it,
+    # while a cell that credits the book with a wrong value is still flagged.
+    table = ("# Taxi (chapter 4)\n\n| gym | Gymnasium | why |\n|---|---|---|\n"
+             "| gamma 0.1 | gamma 0.9 | the book's gamma, Gymnasium's example |\n"
+             "| episodes | 500 episodes | the book's 2,000 episodes |\n")
+    assert [line.split(" in: ")[0] for line in wrong_credits(table)] == ["page: 2000 (episodes, chapters [4])"]
 
 
 def test_macros_render_the_tables_values():
