@@ -100,9 +100,11 @@ def test_cliff_walking_has_no_time_limit_by_default():
 def test_host_env_for_blackjack():
     env = make("Blackjack-v1")
     assert isinstance(env, HostEnv) and not is_native(env)
-    assert env.spec.id == "Blackjack-v1" and env.spec.n_actions == 2 and env.spec.n_states is None
+    # Its Tuple(Discrete(32), Discrete(11), Discrete(2)) observation is one mixed-radix state index.
+    assert env.spec.id == "Blackjack-v1" and env.spec.n_actions == 2 and env.spec.n_states == 32 * 11 * 2
     obs, info = env.reset(seed=0)
-    assert len(obs) == 3
+    raw, _ = gymnasium.make("Blackjack-v1").reset(seed=0)
+    assert obs == (raw[0] * 11 + raw[1]) * 2 + raw[2] == env.observation(raw)
     obs, reward, terminated, truncated, info = env.step(0)
     assert isinstance(terminated, bool)
     env.close()
@@ -112,5 +114,6 @@ def test_host_env_spec_from_spaces():
     cartpole = make(gymnasium.make("CartPole-v1"))
     assert isinstance(cartpole, HostEnv) and cartpole.spec.obs_shape == (4,) and cartpole.spec.n_actions == 2 and cartpole.spec.max_steps == 500
     pendulum = make(gymnasium.make("Pendulum-v1"))
-    assert pendulum.spec.n_actions == 0 and pendulum.action_space.shape == (1,)
+    assert pendulum.spec.n_actions is None and pendulum.spec.action_shape == (1,)
+    assert pendulum.spec.action_low == (-2.0,) and pendulum.spec.action_high == (2.0,)
     assert make(cartpole) is cartpole

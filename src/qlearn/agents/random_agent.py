@@ -16,13 +16,14 @@ class RandomState:
     """Only counters: a random agent has nothing to learn.
 
     Attributes:
-        n_actions: int32 size of the action space (an array so the state is self-contained).
+        n_actions: the size of the action space, a static int (read off the spec), so that
+            `policy_probs` can shape its [S, A] array inside a compiled program.
         step: int32 transitions seen; episode: int32 episodes finished.
     """
 
-    n_actions: jax.Array
     step: jax.Array
     episode: jax.Array
+    n_actions: int = struct.field(pytree_node=False, default=1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +37,7 @@ class RandomAgent:
 
     def init(self, key: jax.Array, spec) -> RandomState:
         del key
-        return RandomState(n_actions=jnp.int32(spec.n_actions), step=jnp.int32(0), episode=jnp.int32(0))
+        return RandomState(step=jnp.int32(0), episode=jnp.int32(0), n_actions=int(spec.n_actions))
 
     def act(self, state: RandomState, obs, u, explore: bool = True):
         """A uniformly random action, whatever `explore` says."""
@@ -51,5 +52,4 @@ class RandomAgent:
     def policy_probs(self, state: RandomState, n_states: int, explore: bool = False):
         """[S, A] the uniform policy."""
         del explore
-        n_actions = int(state.n_actions)
-        return jnp.full((n_states, n_actions), 1.0 / n_actions)
+        return jnp.full((n_states, state.n_actions), 1.0 / state.n_actions)

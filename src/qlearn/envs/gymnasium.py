@@ -20,57 +20,115 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+import qlearn.envs.host_wrappers as host_wrappers
 from qlearn.envs.core import EnvSpec, NativeEnv, TabularEnv
 from qlearn.errors import QlearnError
+
+
+def _bounds(values) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.ravel(values))
 
 
 def spec_from_gymnasium(env: gymnasium.Env) -> EnvSpec:
     """An `EnvSpec` for a Gymnasium env, read off its spaces and its registered spec.
 
-    Discrete observations give `n_states`; Box (and other shaped) observations give `obs_shape`;
-    a Tuple of spaces gives `obs_shape == (len(tuple),)`. `n_actions` is 0 unless actions are
-    Discrete (see `HostEnv.action_space`).
+    Discrete observations give `n_states`; Box (and other shaped) observations give `obs_shape`
+    (a Box its `obs_low` / `obs_high` too); a Tuple of spaces gives `obs_shape == (len(tuple),)`.
+    Discrete actions give `n_actions`; a Box of actions gives `n_actions=None` and its
+    `action_shape`, `action_low`, `action_high`, as a native env's continuous actions do; any
+    other action space `n_actions=None` and `action_shape=()`.
     """
     registered = env.spec
     obs_space, action_space = env.observation_space, env.action_space
-    n_states, obs_shape = None, ()
+    n_states, obs_shape, obs_low, obs_high = None, (), None, None
     if isinstance(obs_space, spaces.Discrete):
         n_states = int(obs_space.n)
     elif isinstance(obs_space, spaces.Tuple):
         obs_shape = (len(obs_space.spaces),)
     elif obs_space.shape is not None:
         obs_shape = tuple(obs_space.shape)
+        if isinstance(obs_space, spaces.Box):
+            obs_low, obs_high = _bounds(obs_space.low), _bounds(obs_space.high)
+    n_actions, action_shape, action_low, action_high = None, (), None, None
+    if isinstance(action_space, spaces.Discrete):
+        n_actions = int(action_space.n)
+    elif isinstance(action_space, spaces.Box):
+        action_shape = tuple(action_space.shape)
+        action_low, action_high = _bounds(action_space.low), _bounds(action_space.high)
     return EnvSpec(
         id=registered.id if registered is not None else type(env.unwrapped).__name__,
-        n_actions=int(action_space.n) if isinstance(action_space, spaces.Discrete) else 0,
+        n_actions=n_actions,
         n_states=n_states,
         obs_shape=obs_shape,
         max_steps=registered.max_episode_steps if registered is not None else None,
         reward_threshold=registered.reward_threshold if registered is not None else None,
         kwargs=dict(registered.kwargs) if registered is not None else {},
+        obs_low=obs_low,
+        obs_high=obs_high,
+        action_shape=action_shape,
+        action_low=action_low,
+        action_high=action_high,
     )
 
 
 class HostEnv:
     """Any `gymnasium.Env`, stepped on the host by the training loop's host path.
 
+    A Tuple of Discrete observations is made one state index (`host_wrappers.TupleIndex`), so a
+    Q-table indexes Blackjack; `--discretize` and `--discrete-actions` add layers of
+    `qlearn.envs.host_wrappers` (`wrapped`). `observation` and `action` carry a plain Gymnasium
+    observation and an agent's action through those layers, as `qlearn.load(run).act` needs.
+
     Attributes:
-        env: the Gymnasium env (with the wrappers `gymnasium.make` added).
-        spec: the `EnvSpec` read off its spaces.
+        base: the Gymnasium env as given (with the wrappers `gymnasium.make` added).
+        env: `base` inside qlearn's layers: the env the host loops step.
+        spec: the `EnvSpec` read off `env`'s spaces.
     """
 
     # The training loop and evaluation step host envs from Python instead of compiling them.
     is_host = True
 
-    def __init__(self, env: gymnasium.Env):
+    def __init__(self, env: gymnasium.Env, layers: tuple = ()):
         if not isinstance(env, gymnasium.Env):
             raise QlearnError(f"HostEnv got {type(env).__name__}; give a gymnasium.Env, e.g. gymnasium.make('CartPole-v1').")
-        self.env = env
-        self.spec = spec_from_gymnasium(env)
+        self.base = env
+        self.layers = tuple(layers)
+        self.env = self.wrap(env)
+        self.spec = spec_from_gymnasium(self.env)
+
+    def wrap(self, env: gymnasium.Env) -> gymnasium.Env:
+        """`env` (this env's `base` or a copy of it) inside this env's qlearn layers."""
+        if host_wrappers.is_discrete_tuple(env.observation_space):
+            env = host_wrappers.TupleIndex(env)
+        for layer in self.layers:
+            env = layer(env)
+        return env
+
+    def wrapped(self, layer) -> "HostEnv":
+        """This env with one more layer (`layer(gymnasium_env) -> wrapped env`) around it."""
+        return HostEnv(self.base, (*self.layers, layer))
+
+    def wrapper_configs(self) -> list[dict]:
+        """The configs of the `--discretize` / `--discrete-actions` layers, innermost first (a run's record)."""
+        return [layer.wrapper_config() for layer in host_wrappers.qlearn_layers(self.env) if hasattr(layer, "wrapper_config")]
+
+    def observation(self, obs):
+        """A plain Gymnasium observation of `base` as this env's agents see it."""
+        for layer in host_wrappers.qlearn_layers(self.env):
+            if isinstance(layer, gymnasium.ObservationWrapper):
+                obs = layer.observation(obs)
+        return obs
+
+    def action(self, action):
+        """An agent's action as `base` takes it."""
+        for layer in reversed(host_wrappers.qlearn_layers(self.env)):
+            if isinstance(layer, gymnasium.ActionWrapper):
+                action = layer.action(action)
+        return action
 
     @property
     def action_space(self) -> spaces.Space:
-        """The Gymnasium action space (use it when `spec.n_actions` is 0: not Discrete)."""
+        """The Gymnasium action space (use it when `spec.n_actions` is None: not Discrete)."""
         return self.env.action_space
 
     @property

@@ -11,6 +11,7 @@ import dataclasses
 import difflib
 import inspect
 import logging
+import re
 from typing import Any, Callable, NamedTuple
 
 import gymnasium
@@ -121,8 +122,39 @@ def make(env_id_or_env, **kwargs):
     if env in NATIVE:
         return _make_native(env, kwargs)
     if env in gymnasium.registry:
-        return HostEnv(gymnasium.make(env, **kwargs))
+        return HostEnv(_gymnasium_make(env, kwargs))
     raise _unknown_id(env)
+
+
+# Gymnasium's env families whose dependencies one of qlearn's extras installs (pyproject.toml).
+EXTRAS = {"gymnasium.envs.box2d": "box2d"}
+
+
+def _gymnasium_make(env_id: str, kwargs: dict) -> gymnasium.Env:
+    """`gymnasium.make(env_id, **kwargs)`; a missing dependency is one sentence with the pip command
+    (qlearn's extra where one installs it, else the command Gymnasium's message gives)."""
+    try:
+        return gymnasium.make(env_id, **kwargs)
+    except gymnasium.error.DependencyNotInstalled as error:
+        raise QlearnError(f"{env_id} needs {missing_dependency(str(error))}, which is not installed; "
+                          f"{install_command(env_id, str(error))}.") from None
+
+
+def missing_dependency(message: str) -> str:
+    """What a Gymnasium `DependencyNotInstalled` message says is missing ("Box2D", "MuJoCo", ...)."""
+    match = re.match(r"\s*(.+?) is not installed", message)
+    return match.group(1) if match else "a package"
+
+
+def install_command(env_id: str, message: str) -> str:
+    """The pip command that installs what `env_id` misses (`message`: Gymnasium's)."""
+    entry_point = gymnasium.spec(env_id).entry_point
+    module = entry_point.split(":")[0] if isinstance(entry_point, str) else getattr(entry_point, "__module__", "")
+    for package, extra in EXTRAS.items():
+        if module.startswith(package):
+            return f"pip install 'qlearn[{extra}]'"
+    package = re.search(r"pip install [\"']?([\w\-\[\],.=<>]+)", message)
+    return f"pip install '{package.group(1)}'" if package else "install the package Gymnasium names for it"
 
 
 def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:

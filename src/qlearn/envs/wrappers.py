@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import qlearn.envs.host_wrappers as host_wrappers
+from qlearn.envs.binning import action_levels, bin_indices, box_dims, observation_bins, per_dim, row_major_strides
 from qlearn.envs.core import EnvSpec, NativeEnv
 from qlearn.errors import QlearnError
 
@@ -74,31 +76,14 @@ class Wrapper(NativeEnv):
 def _check_native(env, name: str) -> None:
     """A QlearnError unless `env` is a native env (or a wrapper of one)."""
     if not isinstance(env, NativeEnv):
-        raise QlearnError(f"{name} got {env!r}; it wraps a native env such as qlearn.make('CartPole-v1') "
-                          "(a Gymnasium env needs gymnasium.wrappers instead).")
+        hint = " (discretize and discrete_actions also take a Gymnasium env made with qlearn.make)"
+        raise QlearnError(f"{name} got {env!r}; it wraps a native env such as qlearn.make('CartPole-v1'){hint}.")
 
 
 def _box_dims(env: NativeEnv, name: str) -> int:
     """The length of `env`'s 1-D Box observation, else a QlearnError."""
     _check_native(env, name)
-    spec = env.spec
-    if spec.is_tabular or len(spec.obs_shape) != 1:
-        shape = "discrete states" if spec.is_tabular else f"observations of shape {spec.obs_shape}"
-        raise QlearnError(f"{name}({spec.id}) needs 1-D Box observations, but the env has {shape}; "
-                          "use it on CartPole, MountainCar, Acrobot or Pendulum.")
-    return spec.obs_shape[0]
-
-
-def _per_dim(name: str, value, dims: int, default) -> np.ndarray:
-    """`value` (a number, or a list with None for "the default") as a float64 [dims] array."""
-    default = np.full(dims, np.nan) if default is None else np.asarray(default, np.float64)
-    if value is None:
-        return default.copy()
-    values = [value] * dims if isinstance(value, numbers.Real) else list(value)
-    if len(values) != dims or any(v is not None and not isinstance(v, numbers.Real) for v in values):
-        raise QlearnError(f"{name}={value!r} is not allowed; give a number or {dims} numbers (None keeps the "
-                          "observation space's bound).")
-    return np.asarray([default[i] if v is None else float(v) for i, v in enumerate(values)])
+    return box_dims(env.spec, name)
 
 
 class Discretize(Wrapper):
@@ -109,35 +94,16 @@ class Discretize(Wrapper):
     """
 
     def __init__(self, env: NativeEnv, bins, low=None, high=None):
-        dims = _box_dims(env, "discretize")
-        bins_list = [bins] * dims if isinstance(bins, numbers.Integral) else list(bins)
-        if len(bins_list) != dims or any(isinstance(b, bool) or not isinstance(b, numbers.Integral) or b < 1
-                                         for b in bins_list):
-            raise QlearnError(f"bins={bins!r} is not allowed for {env.spec.id}'s {dims} observation dimensions; "
-                              f"give a positive int or {dims} of them, e.g. bins={[6] * dims}.")
-        self.bins = np.asarray(bins_list, np.int64)
-        self.low = _per_dim("low", low, dims, env.spec.obs_low)
-        self.high = _per_dim("high", high, dims, env.spec.obs_high)
-        unbounded = [i for i in range(dims) if not (np.isfinite(self.low[i]) and np.isfinite(self.high[i]))]
-        if unbounded:
-            raise QlearnError(
-                f"discretize({env.spec.id}) needs finite bounds, but dimension(s) {unbounded} are unbounded; "
-                f"give low= and high= (a list with None keeps a finite bound), e.g. for CartPole "
-                "low=[-2.4, -3.0, -0.21, -3.5], high=[2.4, 3.0, 0.21, 3.5].")
-        if not (self.low < self.high).all():
-            raise QlearnError(f"discretize({env.spec.id}) got low={self.low.tolist()} and high={self.high.tolist()}; "
-                              "each low must be below its high.")
+        _check_native(env, "discretize")
+        self.bins, self.low, self.high = observation_bins(env.spec, bins, low, high)
         n_states = int(np.prod(self.bins))
         spec = dataclasses.replace(env.spec, n_states=n_states, obs_shape=(), obs_low=None, obs_high=None)
         super().__init__(env, spec)
-        # Row-major strides, as np.ravel_multi_index: the last dimension varies fastest.
-        self._strides = np.concatenate([np.cumprod(self.bins[::-1])[::-1][1:], [1]]).astype(np.int32)
+        self._strides = row_major_strides(self.bins)
 
     def bin_indices(self, obs: jax.Array) -> jax.Array:
         """int32 [d] bin of each dimension of `obs` [d]; values outside [low, high] go to the end bins."""
-        scaled = (obs - self.low.astype(np.float32)) / (self.high - self.low).astype(np.float32)
-        index = jnp.floor(scaled * self.bins.astype(np.float32)).astype(jnp.int32)
-        return jnp.clip(index, 0, self.bins.astype(np.int32) - 1)
+        return bin_indices(obs, self.bins, self.low, self.high, xp=jnp)
 
     def observe(self, state) -> jax.Array:
         """int32 scalar state index in [0, prod(bins)) of the wrapped env's observation."""
@@ -164,7 +130,12 @@ def discretize(env: NativeEnv, bins, low=None, high=None) -> Discretize:
         low, high: the bounds of the bins: a number, or one per dimension; None (or a None entry)
             takes the observation space's bound, which must then be finite (CartPole's velocities
             are not: give them).
+
+    A Gymnasium env (a `HostEnv`, what `make` gives for a non-native id) gets the same bins, as a
+    Gymnasium observation wrapper (`qlearn.envs.host_wrappers.discretize`).
     """
+    if getattr(env, "is_host", False):
+        return host_wrappers.discretize(env, bins, low, high)
     return Discretize(env, bins, low, high)
 
 
@@ -178,14 +149,8 @@ class DiscreteActions(Wrapper):
     def __init__(self, env: NativeEnv, n: int):
         _check_native(env, "discrete_actions")
         spec = env.spec
-        if spec.n_actions is not None or not spec.action_shape:
-            raise QlearnError(f"discrete_actions got {env!r}, whose actions are already discrete; it takes an env "
-                              "with continuous actions such as qlearn.make('Pendulum-v1').")
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 2:
-            raise QlearnError(f"n={n!r} is not allowed; give at least 2 action levels, e.g. n=5.")
-        self.levels = np.linspace(spec.action_low, spec.action_high, int(n)).reshape(int(n), *spec.action_shape)
-        self.levels = self.levels.astype(np.float32)
-        super().__init__(env, dataclasses.replace(spec, n_actions=int(n), action_shape=(), action_low=None,
+        self.levels = action_levels(spec, n)
+        super().__init__(env, dataclasses.replace(spec, n_actions=len(self.levels), action_shape=(), action_low=None,
                                                   action_high=None))
 
     def step_env(self, noise: jax.Array, state, action, params):
@@ -204,8 +169,12 @@ def discrete_actions(env: NativeEnv, n: int = 5) -> DiscreteActions:
     """`env` with `n` evenly spaced actions from `spec.action_low` to `spec.action_high`.
 
     Index i stands for `np.linspace(low, high, n)[i]` (Pendulum, n=5: torques -2, -1, 0, 1, 2),
-    and `spec.n_actions == n`.
+    and `spec.n_actions == n`. Only a one-dimensional action can be binned (n levels of a
+    d-dimensional one would not span it). A Gymnasium env (a `HostEnv`) gets the same levels, as a
+    Gymnasium action wrapper (`qlearn.envs.host_wrappers.discrete_actions`).
     """
+    if getattr(env, "is_host", False):
+        return host_wrappers.discrete_actions(env, n)
     return DiscreteActions(env, n)
 
 
@@ -218,8 +187,8 @@ class NormalizeObservation(Wrapper):
 
     def __init__(self, env: NativeEnv, mean, std):
         dims = _box_dims(env, "normalize_observation")
-        self.mean = _per_dim("mean", mean, dims, None).astype(np.float32)
-        self.std = _per_dim("std", std, dims, None).astype(np.float32)
+        self.mean = per_dim("mean", mean, dims, None).astype(np.float32)
+        self.std = per_dim("std", std, dims, None).astype(np.float32)
         if not (np.isfinite(self.mean).all() and np.isfinite(self.std).all() and (self.std > 0).all()):
             raise QlearnError(f"normalize_observation got mean={mean!r} and std={std!r}; give {dims} finite means "
                               "and positive stds, or estimate them with wrappers.observation_stats(env, key).")
@@ -304,9 +273,12 @@ def from_config(env: NativeEnv, config: dict):
 
 
 def gymnasium_observation(env, obs):
-    """A plain Gymnasium observation of the innermost env as `env` (wrappers and all) observes it."""
+    """A plain Gymnasium observation of the innermost env as `env` (wrappers and all) observes it
+    (a host env's through its own layers: `HostEnv.observation`)."""
     if isinstance(env, Wrapper):
         return env.observation(gymnasium_observation(env.env, obs))
+    if getattr(env, "is_host", False):
+        return env.observation(obs)
     return obs
 
 
@@ -315,4 +287,6 @@ def gymnasium_action(env, action):
     while isinstance(env, Wrapper):
         action = env.action(action)
         env = env.env
+    if getattr(env, "is_host", False):
+        return env.action(action)
     return action

@@ -25,11 +25,14 @@ def make_env(config: TrainConfig):
 
 
 def unwrap(env):
-    """(the innermost env, the configs of the wrappers around it, innermost first)."""
+    """(the innermost env, the configs of the wrappers around it, innermost first); a host env's
+    wrappers are layers of its own (`HostEnv.wrapper_configs`), its innermost env its `base`."""
     configs = []
     while hasattr(env, "wrapper_config"):
         configs.insert(0, env.wrapper_config())
         env = env.env
+    if getattr(env, "is_host", False):
+        return type(env)(env.base), env.wrapper_configs()
     return env, configs
 
 
@@ -67,14 +70,12 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
         env = make_env(config)
     spec = env.spec
     if spec.n_actions is None:
-        raise QlearnError(
-            f"{spec.id} has a continuous action space and {config.algo} picks one of finitely many actions; "
-            "wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5) (or pass --discrete-actions 5).")
+        raise unusable_actions(spec, config.algo)
     if not spec.is_tabular and kind_of(config).needs_table:
         raise QlearnError(
             f"{spec.id} has a continuous observation space {spec.obs_shape} and {config.algo} needs a "
-            "Q-table over discrete states; discretize it first with qlearn.envs.wrappers.discretize "
-            "(bins), or use a deep Q-network.")
+            "Q-table over discrete states; bin it with --discretize BINS (qlearn.envs.wrappers.discretize), "
+            "or use a deep Q-network (--algo dqn).")
     points = config.grid() if points is None else points
     if not points:
         raise QlearnError("The grid has no points: a hyperparameter is an empty list; give it at least one value.")
@@ -83,6 +84,16 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
     agents = [agent_for(config, point, spec, network, shared) for point in points]
     kind_of(config).check_memory(agents, spec, config.seeds * len(points))
     return env, points, agents
+
+
+def unusable_actions(spec, algo: str) -> QlearnError:
+    """The sentence for an env whose actions are not one of finitely many (`spec.n_actions` None)."""
+    if spec.action_shape:
+        from qlearn.envs.binning import continuous_action_refusal
+
+        return continuous_action_refusal(spec, algo)
+    return QlearnError(f"{spec.id}'s actions are neither Discrete nor a Box, and {algo} picks one of finitely many "
+                       "actions; give an env with a Discrete action space, or wrap its actions into one.")
 
 
 def check_metrics_memory(config: TrainConfig, n_points: int) -> None:

@@ -67,7 +67,8 @@ class TrainConfig:
             keeps each lane's best parameters, and stops training once every lane is solved.
         solve_episodes: greedy episodes of each evaluation during training (Gymnasium's "solved"
             is a mean return over 100 episodes).
-        dqn: the deep agent's parts and sizes (`qlearn.agents.dqn_config.DQNConfig`); None: defaults.
+        dqn: the deep agent's parts and sizes (`qlearn.agents.dqn_config.DQNConfig`, or a dict of
+            some of its fields, which update the algo's defaults); None: defaults.
         preset: the name of the preset this config started from (`qlearn.presets`), for the record.
     """
 
@@ -95,6 +96,10 @@ class TrainConfig:
     solve_episodes: int = 100
     dqn: DQNConfig | None = None
     preset: str | None = None
+
+    def __post_init__(self):
+        if isinstance(self.dqn, dict):  # `train(dqn={"buffer_size": 2000})`: the algo's defaults, updated
+            object.__setattr__(self, "dqn", dqn_config_from_mapping(self.dqn, self.algo))
 
     @property
     def is_deep(self) -> bool:
@@ -153,6 +158,17 @@ class TrainConfig:
             data["dqn"] = DQNConfig.from_dict(data["dqn"])
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def dqn_config_from_mapping(fields: dict[str, Any], algo: str) -> DQNConfig:
+    """The algo's default DQNConfig (chapter 5's Q-network for "q-network") with `fields` replaced;
+    a name that is not a DQNConfig field is refused in one sentence listing the valid ones."""
+    valid = [f.name for f in dataclasses.fields(DQNConfig)]
+    unknown = sorted(str(name) for name in fields if name not in valid)
+    if unknown:
+        raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the DQNConfig fields are {', '.join(valid)}.")
+    base = q_network_config() if algo == "q-network" else DQNConfig()
+    return dataclasses.replace(base, **fields)
 
 
 def is_schedule(value) -> bool:

@@ -15,18 +15,23 @@ from qlearn.errors import QlearnError
 
 
 def lane_envs(env, n_lanes: int) -> list[gymnasium.Env]:
-    """One Gymnasium env per lane: fresh `gymnasium.make` copies of a registered id, else deep copies."""
-    base = env.env
+    """One Gymnasium env per lane: the host env's own, then copies of its `base` (fresh
+    `gymnasium.make` copies of a registered id, else deep copies), each in the env's qlearn layers."""
+    return [env.env] + [env.wrap(copy) for copy in _base_copies(env, n_lanes - 1)]
+
+
+def _base_copies(env, n: int) -> list[gymnasium.Env]:
+    base = env.base
     registered = base.spec
     if registered is not None and registered.id in gymnasium.registry:
         try:
-            return [base] + [gymnasium.make(registered.id, **registered.kwargs) for _ in range(n_lanes - 1)]
+            return [gymnasium.make(registered.id, **registered.kwargs) for _ in range(n)]
         except Exception:  # an env made with options gymnasium.make cannot repeat
             pass
     try:
-        return [base] + [copy.deepcopy(base) for _ in range(n_lanes - 1)]
+        return [copy.deepcopy(base) for _ in range(n)]
     except Exception as error:
-        raise QlearnError(f"Cannot make {n_lanes} copies of {env.spec.id} for {n_lanes} lanes ({error}); "
+        raise QlearnError(f"Cannot make {n + 1} copies of {env.spec.id} for {n + 1} lanes ({error}); "
                           "train one seed, or register the env with gymnasium.register.") from None
 
 
