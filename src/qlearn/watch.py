@@ -77,11 +77,16 @@ def play(run, episodes: int = 1, lane: int = 0, seed: int = 0, delay: float = 0.
 
 
 def _text_mode(loaded) -> str | None:
-    """"ansi" for the toy-text envs that draw themselves as text; classic control only renders
-    pictures, so the terminal shows the observation per step instead (None: no rendering)."""
-    from qlearn.training.build import unwrap
+    """"ansi" for the envs that draw themselves as text (the toy-text grids); the others (classic
+    control, Blackjack, most host envs) only render pictures, so the terminal shows the
+    observation per step instead (None: no rendering)."""
+    import gymnasium
 
-    return "ansi" if unwrap(loaded.env)[0].spec.is_tabular else None
+    spec = loaded.env.spec
+    env = gymnasium.make(spec.id, **spec.kwargs)
+    modes = env.metadata.get("render_modes") or []
+    env.close()
+    return "ansi" if "ansi" in modes else None
 
 
 def _check_ffmpeg() -> None:

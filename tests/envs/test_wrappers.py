@@ -54,8 +54,10 @@ def test_bad_discretize_input_is_one_sentence():
         discrete_actions(make("Pendulum-v1"), n=1)
     with pytest.raises(QlearnError, match="positive std"):
         normalize_observation(make("MountainCar-v0"), mean=[0, 0], std=[1, 0])
+    with pytest.raises(QlearnError, match="needs 1-D Box observations, but the env has discrete states"):
+        discretize(make("Blackjack-v1"), bins=2)  # a host env, whose Tuple of Discrete is one state index
     with pytest.raises(QlearnError, match="native env"):
-        discretize(make("Blackjack-v1"), bins=2)
+        normalize_observation(make(gymnasium.make("CartPole-v1")), mean=0.0, std=1.0)
     with pytest.raises(QlearnError, match="wrapped env"):
         qlearn.to_gymnasium(discretize(make("MountainCar-v0"), bins=2))
 

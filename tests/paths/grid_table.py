@@ -44,7 +44,7 @@ FAMILIES = {
                                         ({"kind": "discrete_actions", "n": 3},), observations="box"),
     "host-discrete": Family(path_envs.CORRIDOR, native=False),
     "host-box": Family(path_envs.LINE, native=False, observations="box"),
-    "host-discretized": Family(path_envs.LINE, ("--discretize", "4"), ({"kind": "discretize", "bins": [4]},),
+    "host-discretized": Family(path_envs.LINE, ("--discretize", "4"), ({"kind": "discretize", "bins": 4},),
                                native=False),
     "blackjack-tuple": Family("Blackjack-v1", native=False),
     "box-actions": Family("MountainCarContinuous-v0", native=False, observations="box", actions="box-1d"),
@@ -52,7 +52,7 @@ FAMILIES = {
                                  ({"kind": "discrete_actions", "n": 3},), native=False, observations="box"),
     "box-actions-binned-discretized": Family(
         "MountainCarContinuous-v0", ("--discretize", "4", "--discrete-actions", "3"),
-        ({"kind": "discretize", "bins": [4]}, {"kind": "discrete_actions", "n": 3}), native=False),
+        ({"kind": "discretize", "bins": 4}, {"kind": "discrete_actions", "n": 3}), native=False),
     "box-actions-2d": Family(path_envs.REACH, native=False, observations="box", actions="box-2d"),
 }
 

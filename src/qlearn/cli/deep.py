@@ -20,8 +20,8 @@ DEEP_DEFAULTS = {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 10
 Q_NETWORK_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
 
 
-def parse_bins(text: Optional[str]) -> list[int] | None:
-    """"6,6,12,12" (bins per observation dimension) or "10" (every dimension)."""
+def parse_bins(text: Optional[str]) -> list[int] | int | None:
+    """"6,6,12,12" (bins per observation dimension) or "10" (every dimension: an int)."""
     if text is None:
         return None
     try:
@@ -30,7 +30,7 @@ def parse_bins(text: Optional[str]) -> list[int] | None:
         raise QlearnError(f"--discretize {text!r} is not a bin count or a comma list of them; e.g. --discretize 6,6,12,12.") from None
     if not bins or min(bins) < 1:
         raise QlearnError(f"--discretize {text!r} needs bin counts of at least 1.")
-    return bins
+    return bins[0] if len(bins) == 1 else bins
 
 
 def wrappers_from_flags(discretize: Optional[str], discrete_actions: Optional[int]) -> list[dict[str, Any]]:
