@@ -34,3 +34,22 @@ def test_policy_probs_uniform_and_learn_only_counts():
     assert (int(state.step), int(state.episode)) == (1, 1)
     state = agent.learn(state, t.replace(mask=jnp.float32(0.0)))
     assert (int(state.step), int(state.episode)) == (1, 1)
+
+
+def test_policy_probs_compile_inside_the_evaluation_program():
+    """Issue 17: the evaluation program traces the agent states, and `policy_probs` once called
+    int() on a traced action count (a ConcretizationTypeError on `qlearn train Taxi-v4 --algo random`)."""
+    agent = agents.random()
+    states = jax.vmap(lambda key: agent.init(key, SPEC))(jax.random.split(jax.random.key(0), 4))
+    probs = jax.jit(jax.vmap(lambda state: agent.policy_probs(state, 3)))(states)
+    np.testing.assert_array_equal(np.asarray(probs), np.full((4, 3, 6), 1 / 6, np.float32))
+
+
+def test_the_random_agent_on_taxi_is_evaluated_at_the_random_policy_exact_value():
+    import qlearn
+
+    result = qlearn.train(env="Taxi-v4", algo="random", episodes=20, seeds=4, eval_episodes=0)
+    report = qlearn.evaluate(result, episodes=3)
+    # Its greedy policy is the uniform one, so its exact return is the random baseline's (value iteration's).
+    assert report["random"]["exact"] and len(report["per_seed_exact_mean_return"]) == 4
+    np.testing.assert_allclose(report["per_seed_exact_mean_return"], report["random"]["mean_return"], rtol=1e-5)

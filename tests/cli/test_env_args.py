@@ -31,3 +31,15 @@ def test_the_command_line_refuses_it_without_a_traceback():
     assert done.exit_code == 2
     assert "is not a list of map rows" in done.output and "Traceback" not in done.output
     assert not isinstance(done.exception, SyntaxError)
+
+
+def test_one_discretize_count_bins_every_dimension_of_a_host_env():
+    from qlearn.cli.deep import wrappers_from_flags
+    from qlearn.training.build import make_env
+    from qlearn.training.config import TrainConfig
+
+    wrappers = wrappers_from_flags("4", 3)
+    assert wrappers == [{"kind": "discretize", "bins": 4}, {"kind": "discrete_actions", "n": 3}]
+    env = make_env(TrainConfig(env="MountainCarContinuous-v0", wrappers=wrappers))  # 2-D observations
+    assert env.spec.n_states == 16 and env.spec.n_actions == 3 and env.wrapper_configs()[0]["bins"] == [4, 4]
+    assert wrappers_from_flags("6,6,12,12", None)[0]["bins"] == [6, 6, 12, 12]

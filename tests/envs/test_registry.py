@@ -117,3 +117,32 @@ def test_host_env_spec_from_spaces():
     assert pendulum.spec.n_actions is None and pendulum.spec.action_shape == (1,)
     assert pendulum.spec.action_low == (-2.0,) and pendulum.spec.action_high == (2.0,)
     assert make(cartpole) is cartpole
+
+
+class _NeedsMuJoCo(gymnasium.Env):
+    def __init__(self):
+        raise gymnasium.error.DependencyNotInstalled('MuJoCo is not installed, run `pip install "gymnasium[mujoco]"`')
+
+
+def test_a_missing_dependency_is_one_sentence_with_its_pip_command():
+    gymnasium.register("QlearnNeedsMuJoCo-v0", entry_point=_NeedsMuJoCo)
+    try:
+        with pytest.raises(QlearnError) as refusal:
+            make("QlearnNeedsMuJoCo-v0")
+        assert str(refusal.value) == ("QlearnNeedsMuJoCo-v0 needs MuJoCo, which is not installed; "
+                                      "pip install 'gymnasium[mujoco]'.")
+    finally:
+        del gymnasium.registry["QlearnNeedsMuJoCo-v0"]
+
+
+def test_box2d_envs_name_qlearns_extra():
+    try:
+        import Box2D  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("Box2D is installed here: LunarLander-v3 makes")
+    for env_id in ("LunarLander-v3", "CarRacing-v3"):
+        with pytest.raises(QlearnError) as refusal:
+            make(env_id)
+        assert str(refusal.value) == f"{env_id} needs Box2D, which is not installed; pip install 'qlearn[box2d]'."

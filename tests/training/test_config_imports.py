@@ -58,3 +58,15 @@ def test_dqn_config_keeps_its_old_home():
     from qlearn.agents import dqn, dqn_config
 
     assert dqn.DQNConfig is dqn_config.DQNConfig and dqn.q_network_config is dqn_config.q_network_config
+
+
+def test_dqn_given_as_a_dict_updates_the_algos_defaults():
+    from qlearn.agents.dqn_config import DQNConfig, q_network_config
+    from qlearn.errors import QlearnError
+    from qlearn.training.config import TrainConfig
+
+    assert TrainConfig(algo="dqn", dqn={"buffer_size": 2000}).dqn == DQNConfig(buffer_size=2000)
+    assert TrainConfig(algo="q-network", dqn={"learning_rate": 0.5}).dqn == q_network_config(learning_rate=0.5)
+    with pytest.raises(QlearnError, match=r"dqn got unknown field\(s\) buffer, lr; the DQNConfig fields are hidden, "
+                                          r"dueling, .*buffer_size"):
+        TrainConfig(algo="dqn", dqn={"buffer": 2000, "lr": 1e-3})
