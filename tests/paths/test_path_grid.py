@@ -23,6 +23,7 @@ import pytest
 
 import qlearn
 import qlearn.watch
+from qlearn.agents.algos import ALGOS
 from qlearn.errors import QlearnError, RunInterrupted
 
 import grid_table
@@ -54,14 +55,10 @@ def flags(algo: str) -> list[str]:
     return ["--steps", "160", "--seeds", "2", "--eval-episodes", "2", "--eval-every", "80", "--solve-episodes", "2", *small]
 
 
-def env_kwargs(family) -> dict:
-    return {"max_episode_steps": MAX_EPISODE_STEPS}
-
-
 def python_run(algo: str, name: str, out: Path, **options):
     family = FAMILIES[name]
-    return qlearn.run(env=family.env, algo=algo, env_kwargs=env_kwargs(family), wrappers=list(family.wrappers),
-                      out=out, progress=False, **budget(algo), **options)
+    return qlearn.run(env=family.env, algo=algo, env_kwargs={"max_episode_steps": MAX_EPISODE_STEPS},
+                      wrappers=list(family.wrappers), out=out, progress=False, **budget(algo), **options)
 
 
 def refused_or_ran(call, pattern: str | None):
@@ -113,7 +110,17 @@ def play_on_gymnasium(loaded, env_id: str, steps: int = 12) -> None:
 
 
 # -- Python ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["train"])])
+# The quick loop trains the random agent everywhere (issue 17's crash was its evaluation), Q-learning
+# on the new host paths, and every refusal (each is a sentence before anything compiles).
+QUICK = {("q-learning", "blackjack-tuple"), ("q-learning", "host-discretized")}
+
+
+def quick_first(algo: str, name: str):
+    quick = algo == "random" or (algo, name) in QUICK or expected(algo, FAMILIES[name], "train") is not None
+    return pytest.param(algo, name, marks=() if quick else pytest.mark.slow)
+
+
+@pytest.mark.parametrize("algo,name", [quick_first(a, n) for a, n, op in cells(["train"])])
 def test_python_train(algo, name, python_runs):
     pattern = expected(algo, FAMILIES[name], "train")
     folder = refused_or_ran(lambda: python_runs(algo, name), pattern)
@@ -154,6 +161,17 @@ def test_python_watch_to_a_gif(algo, name, python_runs, tmp_path):
 
 
 # -- the command -------------------------------------------------------------------------------------
+# Every family and operation through the command, for one tabular rule and one deep agent: the
+# command's own code (flags, wrappers, refusals, resume, eval, watch) differs by kind, not by rule,
+# and a subprocess costs seconds of CPU (all seven algos would add minutes to the suite). Issue
+# 17's own command runs as it was typed (`test_issue_17s_random_agent_command`).
+COMMAND_ALGOS = ("q-learning", "dqn")
+
+
+def command_cells(operation: str) -> list[tuple[str, str]]:
+    return [(algo, name) for algo, name, _ in cells([operation]) if algo in COMMAND_ALGOS]
+
+
 def qlearn_command(*args) -> subprocess.CompletedProcess:
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "COLUMNS": "200"}
     return subprocess.run([sys.executable, str(LAUNCHER), *map(str, args)], capture_output=True, text=True,
@@ -192,7 +210,7 @@ def command_runs(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["train"])])
+@pytest.mark.parametrize("algo,name", command_cells("train"))
 def test_command_train(algo, name, tmp_path, command_runs):
     pattern = expected(algo, FAMILIES[name], "train")
     if pattern is None:
@@ -204,7 +222,7 @@ def test_command_train(algo, name, tmp_path, command_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["evaluate"])])
+@pytest.mark.parametrize("algo,name", command_cells("evaluate"))
 def test_command_eval(algo, name, command_runs):
     done = qlearn_command("eval", command_runs(algo, name), "--episodes", "2", "--json")
     command_outcome(done, None)
@@ -212,7 +230,7 @@ def test_command_eval(algo, name, command_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["resume"])])
+@pytest.mark.parametrize("algo,name", command_cells("resume"))
 def test_command_resume_after_a_stop(algo, name, tmp_path):
     folder = stopped_run(algo, name, tmp_path / "stopped")
     done = qlearn_command("train", FAMILIES[name].env, "--resume", folder, "--json")
@@ -220,7 +238,7 @@ def test_command_resume_after_a_stop(algo, name, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["act"])])
+@pytest.mark.parametrize("algo,name", command_cells("act"))
 def test_command_watch_in_the_terminal(algo, name, command_runs):
     done = qlearn_command("watch", command_runs(algo, name), "--delay", "0", "--max-steps", "4")
     command_outcome(done, None)
@@ -228,16 +246,25 @@ def test_command_watch_in_the_terminal(algo, name, command_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["watch"])])
+@pytest.mark.parametrize("algo,name", command_cells("watch"))
 def test_command_watch_to_a_gif(algo, name, command_runs, tmp_path):
     gif = tmp_path / "play.gif"
     command_outcome(qlearn_command("watch", command_runs(algo, name), "--gif", gif, "--max-steps", "4"), None)
     assert gif.stat().st_size > 0
 
 
+@pytest.mark.slow
+def test_issue_17s_random_agent_command(tmp_path):
+    done = qlearn_command("train", "Taxi-v4", "--algo", "random", "--episodes", "200", "--seeds", "4",
+                          "--out", tmp_path / "random", "--json")
+    command_outcome(done, None)
+    summary = json.loads(done.stdout)
+    assert summary["eval"]["exact_mean_return"] == pytest.approx(summary["random"]["mean_return"], rel=1e-5)
+
+
 def test_the_grid_covers_every_algo_family_and_operation():
     covered = {(algo, name) for algo, name, _ in cells()}
-    assert covered == {(algo, name) for algo in qlearn.agents.algos.ALGOS for name in FAMILIES}
+    assert covered == {(algo, name) for algo in ALGOS for name in FAMILIES}
     assert {op for *_, op in cells()} == set(grid_table.OPERATIONS)
     # Every kind of outcome is a real cell: neither the refusals nor the runs are empty sets.
     outcomes = {expected(algo, FAMILIES[name], op) for algo, name, op in cells()}

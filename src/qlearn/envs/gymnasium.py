@@ -79,9 +79,14 @@ class HostEnv:
     `qlearn.envs.host_wrappers` (`wrapped`). `observation` and `action` carry a plain Gymnasium
     observation and an agent's action through those layers, as `qlearn.load(run).act` needs.
 
+    Args:
+        env: the Gymnasium env.
+        layers: `layer(gymnasium_env) -> wrapped env` functions, innermost first (`wrapped` adds one).
+
     Attributes:
         base: the Gymnasium env as given (with the wrappers `gymnasium.make` added).
-        env: `base` inside qlearn's layers: the env the host loops step.
+        env: `base` inside qlearn's layers: the env the host loops step (each lane steps a copy
+            of `base` inside the same layers, `wrap`).
         spec: the `EnvSpec` read off `env`'s spaces.
     """
 

@@ -9,6 +9,8 @@
 
 A wrapper changes the spec and one method (`observe` or `step_env`) and hands everything else to
 the env inside; its state is that env's state, so it is as jit-able and vmappable as the env.
+`discretize` and `discrete_actions` also take a Gymnasium env (a `HostEnv`): it gets the same bins
+and levels (`qlearn.envs.binning`) as Gymnasium wrappers (`qlearn.envs.host_wrappers`).
 """
 
 from __future__ import annotations
