@@ -121,3 +121,18 @@ def test_dqn_learns_gymnasium_cartpole_on_the_host_path(cartpole):
     assert report["mean_return"] > 100  # random play gets ~22
     assert len(cartpole.eval_log) >= 3 and cartpole.best_return.shape == (2,)
     np.testing.assert_array_equal(np.asarray(cartpole.agent_states.step), 15_000)
+
+
+def test_every_lane_copy_keeps_the_time_limit_the_env_was_made_with():
+    from qlearn.envs.wrappers import discrete_actions
+    from qlearn.training.host_envs import lane_envs
+
+    env = qlearn.make("MountainCarContinuous-v0", max_episode_steps=30)  # Gymnasium's default is 999
+    copies = lane_envs(discrete_actions(env, n=3), 3)
+    assert [copy.spec.max_episode_steps for copy in copies] == [30, 30, 30]
+    for copy in copies:
+        copy.reset(seed=0)
+        steps = 0
+        while not any(copy.step(0)[2:4]):
+            steps += 1
+        assert steps + 1 == 30

@@ -25,7 +25,9 @@ def _base_copies(env, n: int) -> list[gymnasium.Env]:
     registered = base.spec
     if registered is not None and registered.id in gymnasium.registry:
         try:
-            return [gymnasium.make(registered.id, **registered.kwargs) for _ in range(n)]
+            # From the env's own spec, not its id: the spec holds the options it was made with,
+            # the time limit among them (by id, `max_episode_steps=30` gave copies Gymnasium's 999).
+            return [gymnasium.make(registered) for _ in range(n)]
         except Exception:  # an env made with options gymnasium.make cannot repeat
             pass
     try:
