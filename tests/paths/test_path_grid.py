@@ -5,8 +5,9 @@ and from the `qlearn` command, at tiny budgets.
 Each cell states its outcome (`grid_table.expected`): it runs through, or it refuses in one
 sentence matching a pattern (`QlearnError` from Python, exit status 2 and one line on stderr from
 the command). A traceback anywhere, a cell that refuses where it should run, or one that runs or
-refuses otherwise where it should refuse, fails. The command's cells run in subprocesses (slow);
-the Python cells of training run in the quick loop.
+refuses otherwise where it should refuse, fails. The quick loop trains the random agent on every
+family and checks every refusal (`quick_first`); the rest is slow: the other Python cells, and the
+command's cells in subprocesses, for one tabular rule and one deep agent (`COMMAND_ALGOS`).
 """
 
 from __future__ import annotations
