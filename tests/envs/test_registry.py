@@ -106,9 +106,11 @@ def test_cliff_walking_has_no_time_limit_by_default():
 def test_host_env_for_blackjack():
     env = make("Blackjack-v1")
     assert isinstance(env, HostEnv) and not is_native(env)
-    assert env.spec.id == "Blackjack-v1" and env.spec.n_actions == 2 and env.spec.n_states is None
+    # Its Tuple(Discrete(32), Discrete(11), Discrete(2)) observation is one mixed-radix state index.
+    assert env.spec.id == "Blackjack-v1" and env.spec.n_actions == 2 and env.spec.n_states == 32 * 11 * 2
     obs, info = env.reset(seed=0)
-    assert len(obs) == 3
+    raw, _ = gymnasium.make("Blackjack-v1").reset(seed=0)
+    assert obs == (raw[0] * 11 + raw[1]) * 2 + raw[2] == env.observation(raw)
     obs, reward, terminated, truncated, info = env.step(0)
     assert isinstance(terminated, bool)
     env.close()
@@ -118,5 +120,35 @@ def test_host_env_spec_from_spaces():
     cartpole = make(gymnasium.make("CartPole-v1"))
     assert isinstance(cartpole, HostEnv) and cartpole.spec.obs_shape == (4,) and cartpole.spec.n_actions == 2 and cartpole.spec.max_steps == 500
     pendulum = make(gymnasium.make("Pendulum-v1"))
-    assert pendulum.spec.n_actions == 0 and pendulum.action_space.shape == (1,)
+    assert pendulum.spec.n_actions is None and pendulum.spec.action_shape == (1,)
+    assert pendulum.spec.action_low == (-2.0,) and pendulum.spec.action_high == (2.0,)
     assert make(cartpole) is cartpole
+
+
+class _NeedsMuJoCo(gymnasium.Env):
+    def __init__(self):
+        raise gymnasium.error.DependencyNotInstalled('MuJoCo is not installed, run `pip install "gymnasium[mujoco]"`')
+
+
+def test_a_missing_dependency_is_one_sentence_with_its_pip_command():
+    gymnasium.register("QlearnNeedsMuJoCo-v0", entry_point=_NeedsMuJoCo)
+    try:
+        with pytest.raises(QlearnError) as refusal:
+            make("QlearnNeedsMuJoCo-v0")
+        assert str(refusal.value) == ("QlearnNeedsMuJoCo-v0 needs MuJoCo, which is not installed; "
+                                      "pip install 'gymnasium[mujoco]'.")
+    finally:
+        del gymnasium.registry["QlearnNeedsMuJoCo-v0"]
+
+
+def test_box2d_envs_name_qlearns_extra():
+    try:
+        import Box2D  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("Box2D is installed here: LunarLander-v3 makes")
+    for env_id in ("LunarLander-v3", "CarRacing-v3"):
+        with pytest.raises(QlearnError) as refusal:
+            make(env_id)
+        assert str(refusal.value) == f"{env_id} needs Box2D, which is not installed; pip install 'qlearn[box2d]'."
