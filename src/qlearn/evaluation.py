@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import qlearn.mdp as mdp
+from qlearn.precision import q_precision
 from qlearn.agents.random_agent import RandomAgent
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
@@ -40,7 +41,7 @@ def rollouts(env, agent, agent_state, params, key: jax.Array, episodes: int, exp
     def episode(key):
         reset_key, noise_key = jax.random.split(key)
         obs, env_state = env.reset(reset_key, params)
-        noise = jax.random.uniform(noise_key, (limit, n_noise))
+        noise = jax.random.uniform(noise_key, (limit, n_noise), jnp.float32)
 
         def step(carry, u):
             obs, env_state, finished, totals = carry
@@ -133,8 +134,13 @@ class EvaluationInBackground:
         n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
         program = native_evaluation_program(env, agent, n_lanes, episodes)
         pool = ThreadPoolExecutor(max_workers=1)
-        self._compiled = pool.submit(lambda: program.lower(agent_states, np.int32(0)).compile())
+        self._compiled = pool.submit(self._compile, program, agent, agent_states)
         pool.shutdown(wait=False)  # the thread ends with the compile; the interpreter waits for it at exit
+
+    @staticmethod
+    def _compile(program, agent, agent_states):
+        with q_precision(agent):  # x64 mode is per thread: a float64 table's program enters it here too
+            return program.lower(agent_states, np.int32(0)).compile()
 
     def __call__(self, agent_states, seed):
         compiled = self._compiled.result()
@@ -219,8 +225,15 @@ def evaluate_states(env, agent, agent_states, *, episodes: int = 1000, seed: int
     On a native env everything simulated (the greedy episodes, the random policy's where it is
     not exact) and the lanes' policies for the exact returns come from one compiled program
     (`evaluation_program`; `program`, when given for these episodes, is that program compiled
-    already); the optimum and the random policy's exact value from the value cache.
+    already); the optimum and the random policy's exact value from the value cache. A float64
+    Q-table is evaluated in x64 mode (`qlearn.precision`).
     """
+    with q_precision(agent):
+        return _evaluate_states(env, agent, agent_states, episodes=episodes, seed=seed, max_abs_dq=max_abs_dq,
+                                gamma=gamma, program=program)
+
+
+def _evaluate_states(env, agent, agent_states, *, episodes, seed, max_abs_dq, gamma, program) -> "EvaluationReport":
     host = getattr(env, "is_host", False)
     report: dict[str, Any] = {"episodes": episodes}
     exact_table = has_exact_table(env)

@@ -3,7 +3,7 @@
     run.json       config, grid points, seeds, env spec, versions, timings, status, chunk log
     metrics.csv    one row per lane and finished episode (seed, episode, return, length, ...)
     summary.json   the evaluation, the optimum and the random baseline
-    qtable.npy     [L, S, A] float32 Q-values each lane acts on (Double Q also qtable_a/b.npy)
+    qtable.npy     [L, S, A] Q-values each lane acts on (float32; float64 with q_dtype float64) (Double Q also qtable_a/b.npy)
     params_best.msgpack, params_final.msgpack
                    deep agents: the network parameters of every lane (leading axis L), at each
                    lane's best evaluation during training and at the end, in Flax's serialization
@@ -35,6 +35,7 @@ import numpy as np
 
 from qlearn.errors import QlearnError
 from qlearn.files import write_json, write_npy, write_npz  # noqa: F401  (their old home was here)
+from qlearn.precision import q_precision
 from qlearn.run_listing import read_record  # noqa: F401  (the one reader of run.json)
 from qlearn.storage import atomic_write
 from qlearn.training.config import TrainConfig, points_to_json
@@ -273,8 +274,9 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
             # The config was fine when it trained; the network rebuilt from the file may be too big.
             raise QlearnError(f"The network {path / 'network.json'} describes cannot be rebuilt: {error}") from None
     summary = read_summary(path)
-    template = initial_agent_states(config, env, agents, kind)
-    states, qtable, params_file = kind.load_state(path, template, agents, env, params)
+    with q_precision(config):  # a float64 Q-table is read into float64 states
+        template = initial_agent_states(config, env, agents, kind)
+        states, qtable, params_file = kind.load_state(path, template, agents, env, params)
     return LoadedRun(path=path, record=record, summary=summary, config=config, env=env, points=points,
                      agents=agents, agent_states=states, qtable=qtable, params_file=params_file)
 
@@ -297,9 +299,10 @@ def load_checkpoint(path: Path, config: TrainConfig, env, agents, record: dict[s
     from qlearn.training.lanes import initial_lanes
 
     kind = kind_of(config)
-    template = initial_lanes(config, env, agents, kind)
-    params = kind.checked_parts(template.agent).get("parameters")
-    return checkpoints.read(path, template, params, (record or {}).get("chunks"))
+    with q_precision(config):  # a float64 Q-table's checkpoint is checked against float64 lanes
+        template = initial_lanes(config, env, agents, kind)
+        params = kind.checked_parts(template.agent).get("parameters")
+        return checkpoints.read(path, template, params, (record or {}).get("chunks"))
 
 
 def evaluate_run(run, episodes: int = 1000, seed: int = 0):

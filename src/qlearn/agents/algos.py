@@ -6,3 +6,5 @@ DEEP_ALGOS = ("q-network", "dqn")
 ALGOS = (*TABULAR_RULES, "random", *DEEP_ALGOS)
 EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
 TIE_BREAKS = ("random", "first")
+# A tabular agent's Q-table precision: float32, or float64 as NumPy's `np.zeros` table (the book's).
+Q_DTYPES = ("float32", "float64")

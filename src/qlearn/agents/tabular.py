@@ -50,8 +50,8 @@ class TabularState:
     """A tabular agent's learned values and hyperparameters.
 
     Attributes:
-        q: [S, A] float32 Q-table (Double Q: table A).
-        q2: [S, A] float32 table B for Double Q, else None.
+        q: [S, A] Q-table (Double Q: table A), float32 or float64 (the agent's `q_dtype`).
+        q2: [S, A] table B for Double Q (same dtype), else None.
         alpha, gamma, epsilon, temperature: schedules of the learning rate, discount, exploration
             rate and Boltzmann temperature.
         step: int32 transitions learned from; episode: int32 episodes finished.
@@ -81,6 +81,8 @@ class TabularAgent:
         exploration: "epsilon-greedy", "boltzmann" or "greedy".
         initial_q: the value every Q-table entry starts at (0 as in the book; > 0 is optimistic).
         tie_break: "random" (default) or "first" (NumPy's argmax, as in the book).
+        q_dtype: "float32" (default) or "float64", the Q-table's and its TD update's precision
+            (float64 traces only under `qlearn.precision.q_precision`, JAX's x64 mode).
     """
 
     rule: str = "q-learning"
@@ -91,6 +93,7 @@ class TabularAgent:
     exploration: str = "epsilon-greedy"
     initial_q: float = 0.0
     tie_break: str = "random"
+    q_dtype: str = "float32"
 
     def __post_init__(self):
         # A temperature given as a number is checked here; schedules and grids are the config's.
@@ -115,7 +118,7 @@ class TabularAgent:
         """A fresh state: Q-tables filled with `initial_q`, counters at zero."""
         del key  # Q-tables start at a constant, not at random
         shape = (spec.n_states, spec.n_actions)
-        q = jnp.full(shape, self.initial_q, jnp.float32)
+        q = jnp.full(shape, self.initial_q, jnp.dtype(self.q_dtype))
         return TabularState(
             q=q,
             q2=q if self.rule == "double-q" else None,
@@ -155,9 +158,12 @@ class TabularAgent:
 
     # -- learning ------------------------------------------------------------------------------
     def learn(self, state: TabularState, t: Transition, u=0.0) -> TabularState:
-        """One TD update of Q(obs, action) toward the rule's target, weighted by `t.mask`."""
-        alpha = state.alpha(state.step, state.episode)
-        discount = state.gamma(state.step, state.episode) * (1.0 - t.terminated.astype(jnp.float32))
+        """One TD update of Q(obs, action) toward the rule's target, weighted by `t.mask`, in the
+        Q-table's dtype (the float32 schedules and rewards cast up to a float64 table's)."""
+        dtype = state.q.dtype
+        alpha = state.alpha(state.step, state.episode).astype(dtype)
+        discount = state.gamma(state.step, state.episode).astype(dtype) * (1.0 - t.terminated.astype(dtype))
+        t = t.replace(reward=t.reward.astype(dtype), mask=t.mask.astype(dtype))
         if self.rule == "double-q":
             state = self._learn_double(state, t, u, alpha, discount)
         else:

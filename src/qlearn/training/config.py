@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, TIE_BREAKS
+from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
 
@@ -56,6 +56,8 @@ class TrainConfig:
         temperature: Boltzmann temperature.
         initial_q: the value every Q-table entry starts at.
         tie_break: "random" or "first" for ties between equal Q-values.
+        q_dtype: the Q-table's precision, "float32" or "float64" (tabular algos; NumPy's default,
+            as the book's table; the run's programs then trace in JAX's x64 mode, scoped to them).
         eval_episodes: greedy evaluation episodes per seed after training.
         target_return: stop early once every lane's mean return over its last 100 episodes
             reaches this; None trains all episodes.
@@ -87,6 +89,7 @@ class TrainConfig:
     temperature: Any = 1.0
     initial_q: Any = 0.0
     tie_break: str = "random"
+    q_dtype: str = "float32"
     eval_episodes: int = 1000
     target_return: float | None = None
     chunk_steps: int = 64 * BLOCK_STEPS
@@ -219,6 +222,11 @@ def validate(config: TrainConfig) -> None:
         raise QlearnError("epsilon_decay lists numbers and None together; give only decay factors, e.g. 1.0 for none.")
     if config.tie_break not in TIE_BREAKS:
         raise QlearnError(f"tie_break must be 'random' or 'first', got {config.tie_break!r}.")
+    if config.q_dtype not in Q_DTYPES:
+        raise QlearnError(f"q_dtype must be 'float32' or 'float64', got {config.q_dtype!r}.")
+    if config.q_dtype != "float32" and config.algo not in TABULAR_RULES:
+        raise QlearnError(f"q_dtype {config.q_dtype} is a Q-table's precision, and {config.algo} has no Q-table; "
+                          f"drop --q-dtype, or use a tabular algo ({', '.join(TABULAR_RULES)}).")
     for name in ("steps", "eval_every"):
         value = getattr(config, name)
         if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):

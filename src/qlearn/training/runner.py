@@ -269,6 +269,9 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         TrainingDiverged: a lane's loss, parameters or Q-values stopped being finite (the last
             finite checkpoint is kept).
         StorageError: the disk is full or the folder unwritable (the last complete checkpoint is kept).
+
+    `q_dtype="float64"` turns JAX's x64 mode on around this run's own programs only
+    (`qlearn.precision`): the caller's other computations keep JAX's float32 defaults.
     """
     import qlearn.timings as timings
 
@@ -279,6 +282,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         from qlearn.divergence import check_finite_options
         from qlearn.evaluation import evaluate
         from qlearn.interrupts import CtrlC, settle_interrupted
+        from qlearn.precision import q_precision
         from qlearn.run_folder import open_for_writing
         from qlearn.training.build import prepare, resolve_config
         from qlearn.training.driver import train
@@ -299,7 +303,8 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
     target = resume if resume is not None else Path(out) if out is not None else runs.default_run_dir(config)
     latest, interrupted = {}, None
     # Ctrl-C is taken over before the folder is locked, so no press can cut its clean-up short.
-    with CtrlC(exiting=ctrl_c_exits) as ctrl_c, \
+    # A float64 Q-table's training, saving and evaluation run in JAX's x64 mode, scoped to them.
+    with q_precision(config), CtrlC(exiting=ctrl_c_exits) as ctrl_c, \
             open_for_writing(target, config.env, overwrite=overwrite, resume=resume is not None) as write:
         carried = None if resume is None else _resume_progress(write.path, config, env, agents)
         bar, update = progress_bar(config, progress)

@@ -73,7 +73,7 @@ def make_block(env, agent, episodes: int, steps: int | None = None) -> Callable:
         key, block_key = jax.random.split(jax.random.wrap_key_data(lane.key_data))
         # Drawn step-minor ([n_noise, BLOCK_STEPS]) and transposed: a short trailing axis makes
         # the vmapped generator several times slower on CPU.
-        noise = jax.random.uniform(block_key, (n_noise, BLOCK_STEPS)).T
+        noise = jax.random.uniform(block_key, (n_noise, BLOCK_STEPS), jnp.float32).T
         resets = jax.vmap(lambda u: env.reset_env(u[:env.noise_size], params))(noise)
         episodes_before = lane.episodes_done
         lane = lane.replace(key_data=jax.random.key_data(key))
@@ -86,7 +86,7 @@ def make_block(env, agent, episodes: int, steps: int | None = None) -> Callable:
 def start_lane(env, agent, agent_state, params, reset_key, act_key):
     """(env_state, obs, first action, [3] zero totals) of a fresh tabular lane."""
     obs, env_state = env.reset(reset_key, params)
-    action = agent.act(agent_state, obs, jax.random.uniform(act_key))
+    action = agent.act(agent_state, obs, jax.random.uniform(act_key, (), jnp.float32))
     return env_state, obs, action, jnp.zeros(3, jnp.float32)
 
 
@@ -114,5 +114,5 @@ def build_agent(config, point: dict[str, Any], epsilon, spec=None, network=None)
     return make_agent(
         config.algo, alpha=point["alpha"], gamma=point["gamma"], epsilon=epsilon,
         temperature=point["temperature"], exploration=config.exploration,
-        initial_q=float(point["initial_q"]), tie_break=config.tie_break,
+        initial_q=float(point["initial_q"]), tie_break=config.tie_break, q_dtype=config.q_dtype,
     )
