@@ -45,6 +45,7 @@ SETTINGS: tuple[Printed, ...] = (
     # Chapter 4: Q-learning on Taxi-v2.
     Printed(4, "q_table_shape", (500, 6), "`Q = np.zeros([500, 6])`"),
     Printed(4, "initial_q", 0.0, "`np.zeros([500, 6])`"),
+    Printed(4, "q_dtype", "float64", "`np.zeros([500, 6])`: NumPy's default dtype"),
     Printed(4, "gamma", 0.1, "`gamma = 0.1`"),
     Printed(4, "alpha", 0.1, "`alpha = 0.1`"),
     Printed(4, "epsilon", 0.1, "`epsilon = 0.1`"),

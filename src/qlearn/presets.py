@@ -29,10 +29,13 @@ def _from_book(chapter: int, *names: str, **renamed: str) -> dict[str, Any]:
 # Chapter 3: the random agent, 10,000 episodes.
 _BOOK_CH3 = {"algos": ("random",), "train": _from_book(3, "episodes"), "ours": {}}
 
-# Chapter 4: Q-learning (here any tabular rule) as printed for its 10,000-episode run.
+# Chapter 4: Q-learning (here any tabular rule) as printed for its 10,000-episode run, on a
+# float64 table: the book's `np.zeros` Q-table is NumPy's float64. At its gamma 0.1 every Q-value
+# sits near -1.11 and a state n steps from the drop-off differs from its neighbours by ~20 * 0.1^n,
+# below float32's spacing at 1.1 (1.2e-7) from n = 8 on: in float32 far states tie and the taxi wanders.
 _BOOK_CH4 = {
     "algos": TABULAR_RULES,
-    "train": {**_from_book(4, "gamma", "alpha", "epsilon", "episodes", "initial_q"), "epsilon_decay": None},
+    "train": {**_from_book(4, "gamma", "alpha", "epsilon", "episodes", "initial_q", "q_dtype"), "epsilon_decay": None},
     "ours": {},
 }
 
