@@ -59,6 +59,7 @@ def greedy_probs(q_row: jax.Array, tie_break: str = "random") -> jax.Array:
 def epsilon_greedy_probs(q_row: jax.Array, epsilon: jax.Array, tie_break: str = "random") -> jax.Array:
     """[A] probabilities of `epsilon_greedy` (the policy Expected SARSA averages over)."""
     n_actions = q_row.shape[-1]
+    epsilon = jnp.asarray(epsilon, q_row.dtype)  # a float64 row's probabilities sum to 1 in float64
     return epsilon / n_actions + (1.0 - epsilon) * greedy_probs(q_row, tie_break)
 
 
