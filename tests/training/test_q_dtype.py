@@ -16,7 +16,7 @@ from qlearn import agents
 from qlearn.agents.base import Transition
 from qlearn.envs.core import EnvSpec
 from qlearn.errors import QlearnError, RunInterrupted
-from qlearn.evaluation import evaluate_states
+from qlearn.evaluation import EvaluationInBackground, evaluate_states
 from qlearn.precision import q_precision
 from qlearn.training import TrainConfig, run
 from qlearn.training.config import validate
@@ -110,11 +110,7 @@ def test_a_float64_run_loads_and_evaluates_as_it_was_evaluated(float64_run):
     assert np.array_equal(loaded.qtable, np.load(float64_run.path / "qtable.npy"))
     seed = SMALL.get("seed", 0) + 1
     assert qlearn.evaluate(loaded, episodes=20, seed=seed).to_dict() == float64_run.summary.eval.to_dict()
-    # the evaluation compiled in the background thread (in x64 mode there too) takes float64 tables
-    # and reports what one compiled here does
     result = float64_run.result
-    compiled = result.evaluation_in_background._compiled.result()
-    assert {aval.dtype for aval in jax.tree.leaves(compiled.in_avals[0][0].q)} == {np.dtype(np.float64)}
     fresh = evaluate_states(result.env, result.agent, result.evaluation_states, episodes=20, seed=seed,
                             max_abs_dq=result.chunk_log[-1]["max_abs_dq_per_lane"])
     assert fresh.to_dict() == float64_run.summary.eval.to_dict()
@@ -150,3 +146,16 @@ def test_a_float32_checkpoint_is_refused_by_a_float64_config(float64_run, tmp_pa
     env, _, agents64 = prepare(config)
     with pytest.raises(QlearnError, match=r"is float32\[2, 16, 4\], the run needs float64\[2, 16, 4\]"):
         load_checkpoint(tmp_path, config, env, agents64)
+
+
+def test_the_evaluation_compiled_in_the_background_tells_apart_values_float32_ties(float64_run):
+    """The background thread enters x64 mode too: compiled without it, the program casts the
+    float64 rows to float32, where Q-values 1e-10 apart tie and the greedy policy is uniform."""
+    result = float64_run.result
+    with q_precision(result.agent):
+        q = jnp.full(result.lanes.agent.q.shape, -1.11, jnp.float64).at[..., 2].add(1e-10)
+        states = result.lanes.agent.replace(q=q)
+    program = EvaluationInBackground(result.env, result.agent, states, episodes=3)
+    with q_precision(result.agent):
+        _, probs, _ = program(states, 0)
+    assert np.array_equal(np.asarray(probs), np.broadcast_to(np.eye(4)[2], q.shape))  # all on action 2
