@@ -30,6 +30,8 @@ def test_book_ch4_is_chapter_4_as_printed_for_every_tabular_rule(algo):
     assert config.initial_q == 0.0 and config.dqn is None and config.preset == "book-ch4"
     decaying = preset_config("book-ch4-decay", algo)
     assert (decaying.epsilon_decay, decaying.epsilon_min) == (book.value(4, "epsilon_decay"), 0.0) == (0.99, 0.0)
+    # the book's table is np.zeros: NumPy's float64
+    assert config.q_dtype == decaying.q_dtype == book.value(4, "q_dtype") == np.zeros(1).dtype.name == "float64"
 
 
 def test_book_ch5_is_the_printed_q_network():
@@ -126,16 +128,16 @@ def test_random_agents_exact_taxi_length_without_a_time_limit_is_its_simulated_o
 
 @pytest.mark.slow
 def test_book_ch4_without_a_time_limit_against_the_printed_averages():
-    """Chapter 4's Q-learning as printed, 4 seeds x 10,000 episodes with no time limit. The first 100
-    episodes are the book's several hundred steps (it printed 663.97). Over all 10,000 the book
-    printed 46.0; qlearn's float32 table cannot resolve gamma 0.1's values beyond about eight steps
-    from the drop-off (docs/tutorials/reproduce.md), so its taxis learn, but stay far from that."""
+    """Chapter 4's Q-learning as printed, on the book's float64 table, 4 seeds x 10,000 episodes with
+    no time limit: the first 100 episodes are the book's several hundred steps (it printed 663.97),
+    all 10,000 its tens (46.0). On a float32 table they were 783 and 191: at gamma 0.1 float32 cannot
+    tell apart the values of states more than about eight steps from the drop-off."""
     config = apply_preset(TrainConfig(env="Taxi-v4", env_kwargs={"max_episode_steps": None}, seeds=4), "book-ch4")
+    assert config.q_dtype == "float64"
     frame = qlearn.train(config).metrics_frame()
     lengths = frame.pivot(index="seed", columns="episode", values="length").to_numpy()
     assert lengths.shape == (4, 10_000) and frame["terminated"].all()  # every episode ends at a drop-off
-    first_100 = lengths[:, :100].mean(axis=1)
-    assert ((350 < first_100) & (first_100 < 1000)).all(), first_100
-    random_steps = mdp.random_policy_value(qlearn.make("Taxi-v4", max_episode_steps=None)).mean_length
-    assert (lengths.mean(axis=1) < random_steps / 5).all()  # learning: a fifth of the random taxi's ~2,479
+    first_100, overall = lengths[:, :100].mean(), lengths.mean()
+    assert 350 < first_100 < 1000, first_100
+    assert 30 < overall < 65, overall
     assert (lengths[:, -1000:].mean(axis=1) < first_100 / 3).all()
