@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import qlearn.mdp as mdp
-from qlearn.precision import q_precision
 from qlearn.agents.random_agent import RandomAgent
+from qlearn.precision import q_precision
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
 # greedy policy that walks in circles cannot hang the evaluation.

@@ -3,7 +3,8 @@
     run.json       config, grid points, seeds, env spec, versions, timings, status, chunk log
     metrics.csv    one row per lane and finished episode (seed, episode, return, length, ...)
     summary.json   the evaluation, the optimum and the random baseline
-    qtable.npy     [L, S, A] Q-values each lane acts on (float32; float64 with q_dtype float64) (Double Q also qtable_a/b.npy)
+    qtable.npy     [L, S, A] Q-values each lane acts on, float32 (float64 for q_dtype float64);
+                   Double Q also qtable_a/b.npy
     params_best.msgpack, params_final.msgpack
                    deep agents: the network parameters of every lane (leading axis L), at each
                    lane's best evaluation during training and at the end, in Flax's serialization

@@ -117,16 +117,13 @@ def test_a_float64_run_loads_and_evaluates_as_it_was_evaluated(float64_run):
 
 
 def test_a_float64_run_resumes_to_the_uninterrupted_bytes(float64_run, tmp_path):
-    chunks = []
-
-    def interrupt_after_two(result):
-        chunks.append(len(result.chunk_log))
-        if len(chunks) == 2:
+    def ctrl_c_after_two_chunks(result):
+        if len(result.chunk_log) == 2:
             raise KeyboardInterrupt  # what the first Ctrl-C does after the running chunk
 
     path = tmp_path / "interrupted"
     with pytest.raises(RunInterrupted):
-        run(TrainConfig(**SMALL), out=path, progress=False, on_chunk=interrupt_after_two)
+        run(TrainConfig(**SMALL), out=path, progress=False, on_chunk=ctrl_c_after_two_chunks)
     resumed = run(resume=path, progress=False)
     assert resumed.result.lanes.agent.q.dtype == jnp.float64
     assert len(resumed.result.chunk_log) == len(float64_run.result.chunk_log) > 2

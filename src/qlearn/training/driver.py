@@ -64,46 +64,53 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
         return [train(structure, env=env, on_chunk=on_chunk, points=points, network=network)
                 for structure in structures]
     with q_precision(config):  # a float64 Q-table's programs trace in x64 mode, this run's alone
-        env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
-        if getattr(env, "is_host", False):
-            return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
-        params = env.default_params
-        if isinstance(resume, Lane):
-            resume = Progress(lanes=resume, chunk_log=list(chunk_log or []))
-        lanes = place_lanes(initial_lanes(config, env, agents, kind) if resume is None else resume.lanes)
-        # Made before the chunk program compiles: a deep kind starts compiling its evaluation rollouts
-        # in the background here, alongside (see `native_returns`).
-        summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
-            config, env, agents[0], params, states))
-        evaluation = None if evaluate_episodes is None else EvaluationInBackground(env, agents[0], lanes.agent,
-                                                                                     evaluate_episodes)
+        return _train_program(config, env, resume, chunk_log, on_chunk, points, network, evaluate_episodes, began)
+
+
+def _train_program(config: TrainConfig, env, resume, chunk_log, on_chunk, points, network, evaluate_episodes,
+                   began: float) -> TrainResult:
+    """`train` of one program (its arguments; `began`: when the call started)."""
+    kind = kind_of(config)
+    env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
+    if getattr(env, "is_host", False):
+        return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
+    params = env.default_params
+    if isinstance(resume, Lane):
+        resume = Progress(lanes=resume, chunk_log=list(chunk_log or []))
+    lanes = place_lanes(initial_lanes(config, env, agents, kind) if resume is None else resume.lanes)
+    # Made before the chunk program compiles: a deep kind starts compiling its evaluation rollouts
+    # in the background here, alongside (see `native_returns`).
+    summarise = kind.summariser(config, env.spec, lambda states=lanes.agent: native_returns(
+        config, env, agents[0], params, states))
+    evaluation = None if evaluate_episodes is None else EvaluationInBackground(env, agents[0], lanes.agent,
+                                                                                 evaluate_episodes)
+    started = time.perf_counter()
+    chunk_steps = kind.chunk_length(config)
+    compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
+    result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes, chunk_log=[],
+                         compile_seconds=time.perf_counter() - started, train_seconds=0.0, began=began,
+                         evaluation_in_background=evaluation)
+    if resume is not None:
+        carry_on(result, resume)
+    block = kind.block_steps(agents[0])
+    while not finished(config, result):
         started = time.perf_counter()
-        chunk_steps = kind.chunk_length(config)
-        compiled, lanes = compile_chunk(env, agents[0], kind, config.episodes, chunk_steps, lanes, params, config.steps)
-        result = TrainResult(config=config, points=points, env=env, agents=agents, lanes=lanes, chunk_log=[],
-                             compile_seconds=time.perf_counter() - started, train_seconds=0.0, began=began,
-                             evaluation_in_background=evaluation)
-        if resume is not None:
-            carry_on(result, resume)
-        block = kind.block_steps(agents[0])
-        while not finished(config, result):
-            started = time.perf_counter()
-            done_before = result.episodes_done
-            result.plan_blocks = blocks_for_next_chunk(config, done_before, result.plan_before, result.plan_blocks, block,
-                                                       np.asarray(result.lanes.agent.step), chunk_steps)
-            result.plan_before = done_before
-            lanes, stats = compiled(result.lanes, params, jnp.int32(result.plan_blocks))
-            done = np.asarray(lanes.episodes_done)  # waits for the chunk to finish
-            seconds = time.perf_counter() - started
-            result.lanes = lanes
-            result.train_seconds += seconds
-            timings.add("train", seconds)  # the chunk program is compiled already: no compiling in it
-            result.chunk_log.append(chunk_entry(stats, done, seconds))
-            with timings.phase("evaluate"):  # a deep agent's greedy evaluations during training
-                result.stopped_early = summarise(result)
-            if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
-                break
-        return result
+        done_before = result.episodes_done
+        result.plan_blocks = blocks_for_next_chunk(config, done_before, result.plan_before, result.plan_blocks, block,
+                                                   np.asarray(result.lanes.agent.step), chunk_steps)
+        result.plan_before = done_before
+        lanes, stats = compiled(result.lanes, params, jnp.int32(result.plan_blocks))
+        done = np.asarray(lanes.episodes_done)  # waits for the chunk to finish
+        seconds = time.perf_counter() - started
+        result.lanes = lanes
+        result.train_seconds += seconds
+        timings.add("train", seconds)  # the chunk program is compiled already: no compiling in it
+        result.chunk_log.append(chunk_entry(stats, done, seconds))
+        with timings.phase("evaluate"):  # a deep agent's greedy evaluations during training
+            result.stopped_early = summarise(result)
+        if (on_chunk is not None and on_chunk(result)) or result.stopped_early:
+            break
+    return result
 
 
 def finished(config: TrainConfig, result: TrainResult) -> bool:
