@@ -12,6 +12,7 @@ import qlearn.timings as timings
 from qlearn.divergence import check_finite_options
 from qlearn.errors import QlearnError
 from qlearn.evaluation import EvaluationInBackground
+from qlearn.precision import q_precision
 from qlearn.training.build import prepare, resolve_config
 from qlearn.training.checkpoints import Progress, carry_on
 from qlearn.training.chunks import blocks_for_next_chunk, chunk_entry, compile_chunk, place_lanes
@@ -48,7 +49,8 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
     Returns:
         a `TrainResult`; a list of them, one per combination, when structural `dqn` fields are
         lists (`hidden=[(32,), (64, 64)]`: their lanes cannot stack, so each is a program of its
-        own, run one after another).
+        own, run one after another). A float64 Q-table's arrays stay float64 in it; JAX
+        operations on them outside `qlearn.precision.q_precision(config)` compute in float32.
     """
     began = time.perf_counter()
     config = resolve_config(config, env, overrides)
@@ -61,6 +63,14 @@ def train(config: TrainConfig | None = None, *, env=None, resume: Progress | Lan
                               "makes one program per value; resume each value's run on its own.")
         return [train(structure, env=env, on_chunk=on_chunk, points=points, network=network)
                 for structure in structures]
+    with q_precision(config):  # a float64 Q-table's programs trace in x64 mode, this run's alone
+        return _train_program(config, env, resume, chunk_log, on_chunk, points, network, evaluate_episodes, began)
+
+
+def _train_program(config: TrainConfig, env, resume, chunk_log, on_chunk, points, network, evaluate_episodes,
+                   began: float) -> TrainResult:
+    """`train` of one program (its arguments; `began`: when the call started)."""
+    kind = kind_of(config)
     env, points, agents = prepare(config, None if isinstance(env, str) else env, points, network)
     if getattr(env, "is_host", False):
         return kind.train_host(config, env, points, agents, kind, on_chunk=on_chunk)
