@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qlearn import safe_files
+from qlearn.runs import safe_files
 from qlearn.errors import QlearnError
 from qlearn.runs import write_json, write_npy, write_npz
 

@@ -24,8 +24,8 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterator
 
-from qlearn.run_folder import WriteFolder, record_or_none, remove_if_empty
-from qlearn.storage import CHECKPOINT
+from qlearn.runs.folder import WriteFolder, record_or_none, remove_if_empty
+from qlearn.runs.storage import CHECKPOINT
 
 FIRST_PRESS = "Stopping after the running chunk; press Ctrl-C again to stop at once.\n"
 IGNORED_PRESS = "Saving what is done; please wait.\n"
@@ -136,7 +136,7 @@ def settle_interrupted(write: WriteFolder) -> str:
     """What to tell the user after an interrupted run, read from its folder (call under its lock).
 
     A folder this run created that holds nothing is removed (it would only pass for a run). An
-    overwrite's partial with a checkpoint is kept as `X.partial` (`qlearn.run_folder.replacing`
+    overwrite's partial with a checkpoint is kept as `X.partial` (`qlearn.runs.folder.replacing`
     moves it there as the block ends), beside the old run it has not replaced.
     """
     folder = write.path

@@ -43,7 +43,7 @@ def play(run, episodes: int = 1, lane: int = 0, seed: int = 0, delay: float = 0.
 
     Returns a summary: per-episode return and length, and the GIF / MP4 path.
     """
-    from qlearn.runs import load
+    from qlearn.runs.contents import load
 
     if gif is not None and mp4 is not None:
         raise QlearnError("Give --gif or --mp4, not both.")

@@ -99,7 +99,7 @@ def test_bad_train_input_is_refused_before_any_work(args, words, tmp_path):
     folder, no evaluation, no env built, nothing plotted or tabulated."""
     done, modules = modules_after(args, tmp_path)
     assert done.returncode == 2 and words in done.stderr and "Traceback" not in done.stderr
-    assert not {"qlearn.runs", "qlearn.evaluation", "qlearn.host", "qlearn.mdp", "qlearn.tune", "pandas",
+    assert not {"qlearn.runs.contents", "qlearn.evaluation", "qlearn.host", "qlearn.mdp", "qlearn.tune", "pandas",
                 "matplotlib"} & modules
     assert not (tmp_path / "runs").exists()
 

@@ -23,8 +23,8 @@ _package.__path__ = list(_spec.submodule_search_locations)
 sys.modules["qlearn"] = _package
 
 from qlearn.interrupts import CtrlC, settle_interrupted  # noqa: E402
-from qlearn.run_folder import open_for_writing  # noqa: E402
-from qlearn.storage import CHECKPOINT, atomic_write  # noqa: E402
+from qlearn.runs.folder import open_for_writing  # noqa: E402
+from qlearn.runs.storage import CHECKPOINT, atomic_write  # noqa: E402
 
 
 def hold(folder: Path) -> None:

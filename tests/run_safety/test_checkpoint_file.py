@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from qlearn.checkpoint_file import read_checkpoint, write_checkpoint
+from qlearn.runs.checkpoint_file import read_checkpoint, write_checkpoint
 from qlearn.errors import QlearnError
 
 
@@ -78,7 +78,7 @@ def huge_header_file() -> bytes:
 
 def write_checkpoint_to(buffer):
     lanes = filled(lanes_template())
-    arrays = __import__("qlearn.checkpoint_file", fromlist=["x"]).checkpoint_arrays(
+    arrays = __import__("qlearn.runs.checkpoint_file", fromlist=["x"]).checkpoint_arrays(
         {"lanes": lanes}, {"chunks": [{"seconds": 1.0}] * 5})
     np.savez(buffer, **arrays)
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from qlearn.interrupts import CtrlC, settle_interrupted
-from qlearn.run_folder import WriteFolder, lock_path
-from qlearn.storage import CHECKPOINT
+from qlearn.runs.folder import WriteFolder, lock_path
+from qlearn.runs.storage import CHECKPOINT
 
 CHILDREN = Path(__file__).with_name("children.py")
 

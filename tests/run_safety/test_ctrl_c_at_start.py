@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from qlearn.interrupts import NOTHING_WRITTEN
-from qlearn.storage import CHECKPOINT
+from qlearn.runs.storage import CHECKPOINT
 
 ROOT = Path(__file__).resolve().parents[2]
 

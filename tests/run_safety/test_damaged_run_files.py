@@ -19,7 +19,7 @@ import pytest
 import qlearn
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.errors import QlearnError
-from qlearn.run_listing import list_runs
+from qlearn.runs.listing import list_runs
 from qlearn.training import TrainConfig, run
 
 SRC = Path(__file__).resolve().parents[2] / "src"

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from qlearn import run_folder
+from qlearn.runs import folder as run_folder
 from qlearn.errors import QlearnError
-from qlearn.run_folder import kept_partial, lock_path, open_for_writing, recover_interrupted_swap, sibling
+from qlearn.runs.folder import kept_partial, lock_path, open_for_writing, recover_interrupted_swap, sibling
 
 
 def write_run(folder: Path, marker: str, status: str = "finished") -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from qlearn.errors import QlearnError, RunFolderBusy
-from qlearn.run_folder import RunFolderLock, lock_path, open_for_writing
+from qlearn.runs.folder import RunFolderLock, lock_path, open_for_writing
 
 CHILDREN = Path(__file__).with_name("children.py")
 

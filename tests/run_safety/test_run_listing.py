@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from qlearn import runs
-from qlearn.run_listing import list_runs, settings_phrase
+from qlearn.runs.listing import list_runs, settings_phrase
 
 
 def write_run(root: Path, name: str, mtime: float, mean_return=1.5, record: dict | None = None) -> Path:
@@ -102,7 +102,7 @@ def test_a_broken_summary_only_blanks_the_mean_return(tmp_path, summary, problem
 
 
 def test_a_huge_run_json_is_refused_without_reading_it(tmp_path, monkeypatch):
-    import qlearn.run_listing as run_listing
+    import qlearn.runs.listing as run_listing
 
     monkeypatch.setattr(run_listing, "MAX_JSON_BYTES", 100)
     folder = write_run(tmp_path, "run", mtime=1_000)

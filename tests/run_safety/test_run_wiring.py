@@ -20,7 +20,7 @@ import pytest
 
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.errors import QlearnError, RunFolderBusy, RunInterrupted, StorageError, TrainingDiverged
-from qlearn.run_folder import lock_path
+from qlearn.runs.folder import lock_path
 from qlearn.training import TrainConfig, run
 
 SRC = Path(__file__).resolve().parents[2] / "src"

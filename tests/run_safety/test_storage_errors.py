@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from qlearn.errors import QlearnError, StorageError
-from qlearn.run_folder import open_for_writing
-from qlearn.storage import CHECKPOINT, atomic_write, storage_sentence, write_checkpoint_first
+from qlearn.runs.folder import open_for_writing
+from qlearn.runs.storage import CHECKPOINT, atomic_write, storage_sentence, write_checkpoint_first
 
 
 def mount_tmpfs(where: Path, size: str = "256k", read_only: bool = False) -> None:

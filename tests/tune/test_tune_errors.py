@@ -57,7 +57,7 @@ def test_a_tuning_folder_has_one_writer(tmp_path):
     """While one process holds a tuning folder, a second tune into it is refused naming the holder,
     and nothing of the first is touched; once it is free the tune runs and leaves no lock behind."""
     from qlearn.errors import RunFolderBusy
-    from qlearn.run_folder import RunFolderLock, lock_path
+    from qlearn.runs.folder import RunFolderLock, lock_path
 
     out = tmp_path / "tune"
     out.mkdir()

@@ -31,7 +31,7 @@ import numpy as np
 
 from qlearn.analysis import stats
 from qlearn.errors import QlearnError
-from qlearn.runs import read_record
+from qlearn.runs.contents import read_record
 
 METRICS = ("return", "success", "length")
 # Higher is better for return and success; a shorter episode is better for length.

@@ -371,7 +371,7 @@ def figure_for(paths, kind: str, window: int = 100, lane: int = 0) -> Figure:
     if kind == "profile":
         profiles, label = profiles_of(paths)
         return plot_performance_profiles(profiles, xlabel=label)
-    from qlearn.runs import load, read_record
+    from qlearn.runs.contents import load, read_record
 
     if kind == "schedule":
         import pandas as pd

@@ -120,7 +120,7 @@ def config_section(entry) -> str:
 
 def _plots_section(paths, entries) -> str:
     """Learning curves, profiles, schedules, and per-run Q-values / paths where the env is a grid."""
-    from qlearn.runs import load
+    from qlearn.runs.contents import load
 
     figures = [_image(plots.figure_for(paths, "curve"), "Learning curves: IQM over seeds of the rolling mean "
                       "of 100 episode returns, 95% bootstrap band"),

@@ -23,7 +23,7 @@ from typing import Optional
 import pandas as pd
 
 from qlearn.errors import QlearnError
-from qlearn.safe_files import read_csv
+from qlearn.runs.safe_files import read_csv
 
 CAMPAIGNS = ("all", "men", "women")
 BEHAVIOR_POLICIES = ("random", "bts")

@@ -135,14 +135,14 @@ def check_env_id(env_id: str) -> None:
 
 def read_record(path: Path) -> dict[str, Any]:
     """run.json of `path`, or a one-sentence error for a missing, corrupt or foreign folder (jax-free)."""
-    from qlearn.run_listing import read_record as read
+    from qlearn.runs.listing import read_record as read
 
     return read(path)
 
 
 def list_runs(root: Path):
     """The runs under `root`, newest first, and a sentence per broken folder (`RunListing`, jax-free)."""
-    from qlearn.run_listing import list_runs as listing
+    from qlearn.runs.listing import list_runs as listing
 
     return listing(Path(root))
 

@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.files import write_json, write_npy
-from qlearn.safe_files import read_json, read_msgpack, read_npy
-from qlearn.storage import atomic_write
+from qlearn.runs.files import write_json, write_npy
+from qlearn.runs.safe_files import read_json, read_msgpack, read_npy
+from qlearn.runs.storage import atomic_write
 
 
 # -- tabular ---------------------------------------------------------------------------------------
@@ -132,7 +132,7 @@ def _is_network_description(described) -> bool:
 
 def read_params(path: Path, template):
     """Parameters from a Flax-serialized file, in the structure (and shapes) of `template`, checked
-    (`qlearn.safe_files.read_msgpack`: size, structure, shapes, finite numbers)."""
+    (`qlearn.runs.safe_files.read_msgpack`: size, structure, shapes, finite numbers)."""
     if not path.is_file():
         raise QlearnError(f"{path.parent} has no {path.name}; the run did not finish (resume it with --resume).")
     restored = read_msgpack(path, template=template, what="parameter file")

@@ -4,7 +4,7 @@ A chunk's input is the lanes (agent states with their replay buffers, optimiser 
 schedule counters, env states, metrics, PRNG keys); a deep agent's run also depends on what its
 greedy evaluations found (each lane's best parameters and return, the solved records, the
 evaluation log) and on the evaluation key, and the length of the next chunk on the last one's
-(`chunks.blocks_for_next_chunk`). All of it goes into one atomic `qlearn.checkpoint_file`:
+(`chunks.blocks_for_next_chunk`). All of it goes into one atomic `qlearn.runs.checkpoint_file`:
 
     trees  lanes, best_params, best_return, solved_step, solved_seconds, eval_key (None: absent)
     meta   chunk_log, eval_log, plan {"before": [L] episodes before the last chunk or None,
@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qlearn.checkpoint_file import read_checkpoint, write_checkpoint
+from qlearn.runs.checkpoint_file import read_checkpoint, write_checkpoint
 from qlearn.errors import QlearnError
 from qlearn.training.lanes import Lane
 

@@ -5,11 +5,11 @@
 
 It checkpoints after the first chunk and then at most every 5 s, resumes from a checkpoint, logs to
 a tracker, evaluates the greedy policy beside the random baseline and the optimum, and saves the
-run (`qlearn.runs`). The folder has one writer (`qlearn.run_folder`); Ctrl-C stops after the
+run (`qlearn.runs`). The folder has one writer (`qlearn.runs.folder`); Ctrl-C stops after the
 running chunk (a second Ctrl-C at once), saves every finished chunk and raises
 `qlearn.errors.RunInterrupted`, whose sentence says what is on disk (`qlearn.interrupts`); a lane
 whose numbers stop being finite stops the run (`qlearn.divergence`); a full disk keeps the last
-complete checkpoint (`qlearn.storage`).
+complete checkpoint (`qlearn.runs.storage`).
 """
 
 from __future__ import annotations
@@ -196,7 +196,7 @@ def recent_return(result, window: int = 100) -> float | None:
 
 def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str, Any]) -> TrainConfig:
     """The config a resumed run carries on with: the one saved in its run.json."""
-    import qlearn.runs as runs
+    import qlearn.runs.contents as runs
 
     if overrides:
         raise QlearnError(f"resume carries on the config saved in {resume}; drop {', '.join(sorted(overrides))}.")
@@ -205,7 +205,7 @@ def _resume_config(resume: Path, config: TrainConfig | None, overrides: dict[str
 
 def _resume_progress(folder: Path, config: TrainConfig, env, agents):
     """The checkpoint of the run folder `folder` to carry on from (called holding its lock)."""
-    import qlearn.runs as runs
+    import qlearn.runs.contents as runs
 
     record = runs.read_record(folder)
     if record.get("status") == "finished":
@@ -250,7 +250,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         config: a `TrainConfig`; keyword `overrides` replace its fields (DQNConfig fields too).
         out: the run folder (default: a new `runs/<env>-<algo>-<time>`); an existing non-empty one
             is refused unless `overwrite`, which trains beside it and replaces it only once the new
-            run has finished (`qlearn.run_folder`). A folder another process writes is refused.
+            run has finished (`qlearn.runs.folder`). A folder another process writes is refused.
         resume: a run folder to carry on from its last checkpoint (with the config it saved), to
             the numbers an uninterrupted run reaches.
         track: "tensorboard" or "mlflow": log every chunk and the summary (`qlearn.trackers`).
@@ -277,13 +277,13 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
 
     stopwatch = timings.Stopwatch()
     with timings.phase("import"):  # the library, the first time a process trains
-        import qlearn.runs as runs
+        import qlearn.runs.contents as runs
         import qlearn.trackers as trackers
         from qlearn.divergence import check_finite_options
         from qlearn.evaluation import evaluate
         from qlearn.interrupts import CtrlC, settle_interrupted
         from qlearn.precision import q_precision
-        from qlearn.run_folder import open_for_writing
+        from qlearn.runs.folder import open_for_writing
         from qlearn.training.build import prepare, resolve_config
         from qlearn.training.driver import train
         from qlearn.training.kinds import kind_of

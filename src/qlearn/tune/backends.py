@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.run_folder import WriteFolder
+from qlearn.runs.folder import WriteFolder
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
 from qlearn.tune.space import WHOLE_NUMBERS, Range
 from qlearn.tune.trials import METRICS, Trial, score_trial

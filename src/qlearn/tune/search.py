@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 from qlearn.errors import QlearnError, RunInterrupted
 from qlearn.interrupts import files_may_be_written
-from qlearn.run_folder import TUNE_RECORD, WriteFolder, open_for_writing
+from qlearn.runs.folder import TUNE_RECORD, WriteFolder, open_for_writing
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.training.build import resolve_config
 from qlearn.training.config import TrainConfig, validate
@@ -48,7 +48,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         out: the tuning folder (tune.json and a run folder per trial); None: a new one under runs/.
         overwrite: replace an existing tuning in `out`: the new one is made beside it and swapped
             in only once tune.json is written, so the old one survives any failure
-            (`qlearn.run_folder.open_for_writing`).
+            (`qlearn.runs.folder.open_for_writing`).
         eval_episodes: greedy evaluation episodes per seed (success and length; the return is
             exact on tabular envs).
         address: the Ray cluster to join ("auto", "ray://host:10001"); None starts a local Ray.
@@ -102,7 +102,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
         with contextlib.ExitStack() as holding:  # the tuning folder's lock, held until tune.json is written
             root: WriteFolder | None = None
             if save:
-                import qlearn.runs as runs
+                import qlearn.runs.contents as runs
 
                 target = Path(out) if out is not None else runs.default_run_dir(config, prefix=f"tune-{env}")
                 files_may_be_written()  # under `qlearn tune`, a Ctrl-C from here is a KeyboardInterrupt
@@ -137,7 +137,7 @@ def tune(env: str = "Taxi-v4", algo: str = "q-learning", grid: dict[str, Any] | 
                                       "space_source": space_source,
                                       **info})
             if root is not None:
-                from qlearn.runs import write_json
+                from qlearn.runs.contents import write_json
 
                 write_json(root.path / TUNE_RECORD, {"kind": "qlearn-tune", **result.to_dict()})  # last: it marks the tuning finished
             if tracker is not None:

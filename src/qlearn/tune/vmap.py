@@ -9,7 +9,7 @@ from typing import Any, Callable
 import jax
 import numpy as np
 
-from qlearn.run_folder import WriteFolder
+from qlearn.runs.folder import WriteFolder
 from qlearn.timings import phase
 from qlearn.training.config import TrainConfig
 from qlearn.training.driver import train
@@ -99,7 +99,7 @@ def save_trial(result: TrainResult, evaluation: dict, trial: Trial, root: WriteF
                metric: str) -> None:
     """Write the trial's run folder `trial-NNN` in `root.path` and set `trial.run_dir` to where it
     ends up, in `root.target` (they differ while an overwrite tunes beside the old tuning)."""
-    import qlearn.runs as runs
+    import qlearn.runs.contents as runs
 
     name = f"trial-{trial.number:03d}"
     (root.path / name).mkdir(parents=True, exist_ok=True)  # exist_ok: a Ray task may run twice

@@ -17,7 +17,7 @@
 Every file is written atomically (a temporary file in the same folder, then a rename), so a run
 killed at any moment leaves the previous version of each file whole. No pickles: arrays are .npy /
 .npz, everything else JSON or CSV, so pandas and numpy open a run without qlearn. Every file is
-read back through `qlearn.safe_files` (checked before it is allocated): a damaged one is one
+read back through `qlearn.runs.safe_files` (checked before it is allocated): a damaged one is one
 sentence naming it.
 """
 
@@ -35,10 +35,10 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.files import write_json, write_npy, write_npz  # noqa: F401  (their old home was here)
+from qlearn.runs.files import write_json, write_npy, write_npz  # noqa: F401  (their old home was here)
 from qlearn.precision import q_precision
-from qlearn.run_listing import read_record  # noqa: F401  (the one reader of run.json)
-from qlearn.storage import atomic_write
+from qlearn.runs.listing import read_record  # noqa: F401  (the one reader of run.json)
+from qlearn.runs.storage import atomic_write
 from qlearn.training.config import TrainConfig, points_to_json
 
 RUN_FORMAT = 1
@@ -114,8 +114,8 @@ def save_result(result, path: Path, summary: dict[str, Any] | None, status: str 
                 checkpoint: bool = True) -> None:
     """Write the finished run: the checkpoint first (`checkpoint=False`: it is on disk already),
     then metrics.csv, the agent's state (its kind's files) and summary.json, then run.json last
-    (a run is never called finished with a file missing; `qlearn.storage.write_checkpoint_first`)."""
-    from qlearn.storage import write_checkpoint_first
+    (a run is never called finished with a file missing; `qlearn.runs.storage.write_checkpoint_first`)."""
+    from qlearn.runs.storage import write_checkpoint_first
     import qlearn.training.checkpoints as checkpoints
     from qlearn.training.kinds import kind_of
 
@@ -213,7 +213,7 @@ class LoadedRun:
     def metrics(self):
         """metrics.csv as a pandas DataFrame (checked: its columns there, numbers, one row per episode
         run.json says was finished)."""
-        from qlearn.safe_files import CSV_MAX_BYTES, read_csv
+        from qlearn.runs.safe_files import CSV_MAX_BYTES, read_csv
 
         path = self.path / "metrics.csv"
         done = self.record.get("episodes_done")
@@ -284,7 +284,7 @@ def load(path, network=None, params: str = "best") -> LoadedRun:
 
 def read_summary(path: Path) -> dict[str, Any] | None:
     """summary.json of the run folder `path` (None when the run has none yet), checked."""
-    from qlearn.safe_files import read_json
+    from qlearn.runs.safe_files import read_json
 
     summary_path = Path(path) / "summary.json"
     if not summary_path.exists():
@@ -316,8 +316,8 @@ def evaluate_run(run, episodes: int = 1000, seed: int = 0):
 
 def list_runs(root=DEFAULT_ROOT) -> list[dict[str, Any]]:
     """One dict per run folder under `root` (newest first); broken folders are left out
-    (`qlearn.run_listing.list_runs` names them)."""
-    from qlearn.run_listing import list_runs as listing
+    (`qlearn.runs.listing.list_runs` names them)."""
+    from qlearn.runs.listing import list_runs as listing
 
     return listing(Path(root)).rows
 

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from qlearn.errors import QlearnError
-from qlearn.storage import atomic_write
+from qlearn.runs.storage import atomic_write
 
 FORMAT = 2
 META = "meta.json"

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from qlearn.run_folder import RUN_RECORD, is_sibling_name
+from qlearn.runs.folder import RUN_RECORD, is_sibling_name
 
 MAX_JSON_BYTES = 64 << 20  # a run.json holds one entry per chunk; 64 MiB is far beyond any real run
 # The fields a listing shows: where in run.json, and the Python types they may have.
@@ -65,9 +65,9 @@ def list_runs(root: Path) -> RunListing:
 
 def read_record(path: Path) -> dict[str, Any]:
     """run.json of the run folder `path`, or one sentence for a missing, damaged or foreign folder
-    (read through `qlearn.safe_files`: size, UTF-8, JSON, depth and type checked)."""
+    (read through `qlearn.runs.safe_files`: size, UTF-8, JSON, depth and type checked)."""
     from qlearn.errors import QlearnError
-    from qlearn.safe_files import read_json
+    from qlearn.runs.safe_files import read_json
 
     path = Path(path)
     if not path.is_dir():

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Iterator
 
 from qlearn.errors import QlearnError, RunFolderBusy
-from qlearn.storage import CHECKPOINT, storage_errors
+from qlearn.runs.storage import CHECKPOINT, storage_errors
 
 RUN_RECORD = "run.json"
 TUNE_RECORD = "tune.json"
@@ -357,7 +357,7 @@ def is_finished_run(folder: Path) -> bool:
 
 def record_or_none(folder: Path, name: str = RUN_RECORD) -> dict | None:
     """`folder`'s run.json (or record `name`) as a dict, or None when it is missing or damaged in
-    any way (for decisions that must not fail; `qlearn.run_listing` says what is wrong)."""
+    any way (for decisions that must not fail; `qlearn.runs.listing` says what is wrong)."""
     try:
         record = json.loads((Path(folder) / name).read_text())
     except (OSError, ValueError, RecursionError):

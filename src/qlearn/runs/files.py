@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from qlearn.storage import atomic_write  # the one implementation (a full disk leaves the old file whole)
+from qlearn.runs.storage import atomic_write  # the one implementation (a full disk leaves the old file whole)
 
 
 def write_json(path: Path, data: Any) -> None:
