@@ -162,15 +162,18 @@ def test_python_watch_to_a_gif(algo, name, python_runs, tmp_path):
 
 
 # -- the command -------------------------------------------------------------------------------------
-# Every family and operation through the command, for one tabular rule and one deep agent: the
-# command's own code (flags, wrappers, refusals, resume, eval, watch) differs by kind, not by rule,
-# and a subprocess costs seconds of CPU (all seven algos would add minutes to the suite). Issue
-# 17's own command runs as it was typed (`test_issue_17s_random_agent_command`).
-COMMAND_ALGOS = ("q-learning", "dqn")
+# Every algo trains through the command on every family (its flags, wrappers and refusals are the
+# command's own code). The other operations (eval, resume, watch) run for one algo of each kind:
+# past training the command's code differs by kind, not by rule, and a subprocess costs seconds of
+# CPU (every algo for every operation would add minutes to the suite). Issue 17's own command runs
+# as it was typed (`test_issue_17s_random_agent_command`).
+COMMAND_ALGOS = {"train": ALGOS}
+ONE_OF_EACH_KIND = ("q-learning", "random", "dqn")  # test_the_grid_covers_... checks every kind is here
 
 
 def command_cells(operation: str) -> list[tuple[str, str]]:
-    return [(algo, name) for algo, name, _ in cells([operation]) if algo in COMMAND_ALGOS]
+    algos = COMMAND_ALGOS.get(operation, ONE_OF_EACH_KIND)
+    return [(algo, name) for algo, name, _ in cells([operation]) if algo in algos]
 
 
 def qlearn_command(*args) -> subprocess.CompletedProcess:
@@ -267,6 +270,9 @@ def test_the_grid_covers_every_algo_family_and_operation():
     covered = {(algo, name) for algo, name, _ in cells()}
     assert covered == {(algo, name) for algo in ALGOS for name in FAMILIES}
     assert {op for *_, op in cells()} == set(grid_table.OPERATIONS)
+    # The command trains every algo and runs every other operation for each kind of agent.
+    assert {algo for algo, _ in command_cells("train")} == set(ALGOS)
+    assert {kind_of_algo(algo) for algo in ONE_OF_EACH_KIND} == {kind_of_algo(algo) for algo in ALGOS}
     # Every kind of outcome is a real cell: neither the refusals nor the runs are empty sets.
     outcomes = {expected(algo, FAMILIES[name], op) for algo, name, op in cells()}
     assert {None, grid_table.NEEDS_TABLE, grid_table.NEEDS_BINNED_ACTIONS, grid_table.CANNOT_BIN_ACTIONS,
