@@ -12,7 +12,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
-BUILD_TIMEOUT_S = 1200
+# A guard against a hung build, not a speed target: the site now runs about twice the blocks it
+# did (the serve pages start real servers), and on 2 cores shared with the other test worker its
+# build took up to 17 minutes here.
+BUILD_TIMEOUT_S = 2400
 
 
 def docs_env() -> dict[str, str]:
