@@ -88,6 +88,10 @@ def _text_mode(loaded) -> str | None:
     observation per step instead (None: no rendering)."""
     import gymnasium
 
+    from qlearn.envs.algorithmic import AlgorithmicEnv
+
+    if isinstance(loaded.env, AlgorithmicEnv):  # qlearn's own face draws gym's tape as text
+        return "ansi"
     spec = loaded.env.spec
     env = gymnasium.make(spec.id, **spec.kwargs)
     modes = env.metadata.get("render_modes") or []
