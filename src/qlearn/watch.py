@@ -86,14 +86,7 @@ def _text_mode(loaded) -> str | None:
     """"ansi" for the envs that draw themselves as text (the toy-text grids); the others (classic
     control, Blackjack, most host envs) only render pictures, so the terminal shows the
     observation per step instead (None: no rendering)."""
-    import gymnasium
-
-    from qlearn.envs.algorithmic import AlgorithmicEnv
-
-    if isinstance(loaded.env, AlgorithmicEnv):  # qlearn's own face draws gym's tape as text
-        return "ansi"
-    spec = loaded.env.spec
-    env = gymnasium.make(spec.id, **spec.kwargs)
+    env = gymnasium_env(loaded, render_mode=None)  # the run's own face (algorithmic tasks: qlearn's)
     modes = env.metadata.get("render_modes") or []
     env.close()
     return "ansi" if "ansi" in modes else None
