@@ -112,3 +112,15 @@ def test_ch07_example_quick(tmp_path):
     for name in ("random", "epsilon-greedy:0.1", "ucb1", "thompson"):
         assert name in done.stdout
     assert plot.exists()
+
+
+def test_the_table_fits_80_columns_without_cutting_a_cell(tmp_path):
+    env = {**os.environ, "COLUMNS": "80", "PYTHONPATH": str(ROOT / "src")}
+    done = subprocess.run([sys.executable, "-m", "qlearn.cli", "bandit", "simulate", "--horizon", "300", "--runs", "4"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=240, env=env)
+    assert done.returncode == 0, done.stderr
+    table = done.stdout
+    assert "…" not in table and max(map(len, table.splitlines())) <= 80, table
+    rows = {line.split()[0]: line.split() for line in table.splitlines() if line.split()[:1] in (["thompson"], ["ucb1"],
+                                                                                                  ["epsilon-greedy"])}
+    assert set(rows) == {"thompson", "ucb1", "epsilon-greedy"} and all(len(row) == 8 for row in rows.values())

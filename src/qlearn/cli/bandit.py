@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich import box
 from rich.table import Table
 
 from qlearn.cli.abtest import abtest_app, offline_command
@@ -184,13 +185,19 @@ def simulate_command(
     stamp(summary)
     if as_json:
         return emit_json(summary)
-    table = Table(title=f"{bandit.name}: {runs:,} runs x {horizon:,} steps", title_justify="left")
-    for column in ("strategy", "regret (95% CI)", "clicks lost" if bandit.kind == "bernoulli" else "reward lost",
-                   "mean reward", "last-100 reward", "last-100 optimal", "most-pulled is best"):
-        table.add_column(column, justify="left" if column == "strategy" else "right")
+    # Eight columns one space apart, no rules but the header's: the sheet fits 80 columns with a
+    # strategy as long as "epsilon-greedy" and regrets in the thousands, nothing cut to an ellipsis
+    # (headers wrap onto up to three lines, each word at most seven letters).
+    table = Table(title=f"{bandit.name}: {runs:,} runs x {horizon:,} steps", title_justify="left",
+                  box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=(0, 0))
+    lost = "clicks lost" if bandit.kind == "bernoulli" else "reward lost"
+    table.add_column("strategy", no_wrap=True)
+    for column in ("regret", "95% CI", lost, "mean reward", "last 100 reward", "last 100 optimal",
+                   "most pulled is best"):
+        table.add_column(column, justify="right", no_wrap=column == "95% CI")
     for spec, row in summary["strategies"].items():
         low, high = row["regret_ci"]
-        table.add_row(spec, f"{row['regret']:,.1f} ({low:,.1f}-{high:,.1f})", f"{row['clicks_lost']:,.1f}",
+        table.add_row(spec, f"{row['regret']:,.1f}", f"{low:,.1f}-{high:,.1f}", f"{row['clicks_lost']:,.1f}",
                       f"{row['mean_reward']:.4f}", f"{row['mean_reward_last100']:.4f}",
                       f"{row['optimal_action_rate_last100']:.1%}", f"{row['chose_best_rate']:.1%}")
     console.print(table)
