@@ -26,11 +26,14 @@ def start_train(out: Path) -> subprocess.Popen:
 
     Waiting for that line keeps the press after the entry point: before it, Python's start-up and
     the package's own import are not the command's (they run in any process that imports qlearn).
+    `qlearn.cli` and `qlearn.interrupts` (which `main()` needs to take Ctrl-C over) are imported
+    before the line too: a console script has imported `main` before it can call it, and a press
+    while the child was still importing them, on a loaded machine, was the same Python start-up.
     """
     args = ["qlearn", "train", "Taxi-v4", "--seeds", "1", "--episodes", "100", "--eval-episodes", "10",
             "--out", str(out)]
-    script = (f"import sys, qlearn\nsys.argv = {args!r}\nprint('entry', flush=True)\n"
-              "from qlearn.cli import main\nmain()\n")
+    script = (f"import sys, qlearn, qlearn.interrupts\nfrom qlearn.cli import main\nsys.argv = {args!r}\n"
+              "print('entry', flush=True)\nmain()\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT / "src"), os.environ.get("PYTHONPATH")]))}
     return subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, cwd=out.parent)
