@@ -57,6 +57,7 @@ def import_edges(known: dict[str, Path]) -> dict[str, set[str]]:
                 else:
                     root = node.module or ""
                 targets += [root] + [f"{root}.{alias.name}" for alias in node.names]
+                lazy = lazy or root == "qlearn._lazy"  # its lazy_names imports the modules a table names
             elif isinstance(node, ast.Attribute) and node.attr == "import_module":
                 lazy = True
         if lazy:

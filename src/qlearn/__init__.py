@@ -59,6 +59,7 @@ from qlearn.cache import configure as _configure_compilation_cache  # noqa: E402
 _configure_compilation_cache()  # before JAX starts: compiled programs persist across runs
 
 from qlearn.version import __version__  # noqa: E402
+from qlearn._lazy import lazy_names as _lazy_names  # noqa: E402
 
 # The public API, imported on first use (PEP 562) so that `import qlearn` and `qlearn --help`
 # start without JAX. Each name maps to the module that defines it.
@@ -76,17 +77,8 @@ _PUBLIC = {
 }
 
 
-def __getattr__(name: str):
-    """`qlearn.train`, `qlearn.make`, ...: import the defining module the first time one is used."""
-    if name not in _PUBLIC:
-        raise AttributeError(f"module 'qlearn' has no attribute {name!r}")
-    value = getattr(_importlib.import_module(_PUBLIC[name]), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_PUBLIC})
+# `qlearn.train`, `qlearn.make`, ...: the defining module is imported the first time one is used.
+__getattr__, __dir__ = _lazy_names(__name__, _PUBLIC, remember=True)
 
 
 def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:

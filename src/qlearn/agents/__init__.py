@@ -6,7 +6,7 @@ The agent classes load on first use (PEP 562), so `qlearn.agents.algos` and
 
 from __future__ import annotations
 
-import importlib
+from qlearn._lazy import lazy_names
 
 from qlearn.agents.algos import ALGOS, DEEP_ALGOS, TABULAR_RULES
 from qlearn.errors import QlearnError
@@ -14,16 +14,7 @@ from qlearn.errors import QlearnError
 # name -> the module that defines it, imported when the name is first read.
 _LAZY = {"Transition": "qlearn.agents.base", "RandomAgent": "qlearn.agents.random_agent",
          "TabularAgent": "qlearn.agents.tabular", "RULES": "qlearn.agents.tabular"}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'qlearn.agents' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY)
 
 
 def _tabular(rule: str, hyper: dict):

@@ -4,7 +4,7 @@ This module imports nothing else, so that `main()` takes Ctrl-C over before the 
 (`qlearn.interrupts.exit_quietly_until_writing`); `app` and `run_training` load on first use.
 """
 
-import importlib as _importlib
+from qlearn._lazy import lazy_names as _lazy_names
 
 _LAZY = {"app": "qlearn.cli.app", "run_training": "qlearn.cli.job"}
 
@@ -19,12 +19,7 @@ def main() -> None:
     run_command()
 
 
-def __getattr__(name: str):
-    if name not in _LAZY:
-        raise AttributeError(f"module 'qlearn.cli' has no attribute {name!r}")
-    value = getattr(_importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+__getattr__, __dir__ = _lazy_names(__name__, _LAZY, remember=True)
 
 
 __all__ = ["app", "main", "run_training"]

@@ -15,7 +15,7 @@ Names are loaded on first use (PEP 562), so `qlearn.runs.read_record` and `list_
 
 from __future__ import annotations
 
-import importlib
+from qlearn._lazy import homes_of, lazy_names
 
 # module -> the names it defines that `qlearn.runs.NAME` offers (whole module names: the import-graph
 # test reads them).
@@ -25,14 +25,4 @@ _MODULES = {
                              "read_summary", "load_checkpoint", "evaluate_run", "list_runs", "Checkpointer",
                              "read_record", "write_json", "write_npy", "write_npz", "atomic_write"),
 }
-_HOMES = {name: module for module, names in _MODULES.items() for name in names}
-
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(_HOMES[name]), name)
-    raise AttributeError(f"module 'qlearn.runs' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_HOMES))
+__getattr__, __dir__ = lazy_names(__name__, homes_of(_MODULES))

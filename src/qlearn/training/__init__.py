@@ -21,7 +21,7 @@ Names are loaded on first use (PEP 562), so `qlearn.training.config` imports wit
 
 from __future__ import annotations
 
-import importlib
+from qlearn._lazy import homes_of, lazy_names
 
 # module -> the names it defines (whole module names: the import-graph test reads them).
 _MODULES = {
@@ -35,17 +35,8 @@ _MODULES = {
     "qlearn.training.driver": ("train",),
     "qlearn.training.runner": ("run", "Run", "RunSummary"),
 }
-_HOMES = {name: module for module, names in _MODULES.items() for name in names}
-
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(_HOMES[name]), name)
-    raise AttributeError(f"module 'qlearn.training' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_HOMES))
+_HOMES = homes_of(_MODULES)
+__getattr__, __dir__ = lazy_names(__name__, _HOMES)
 
 
 __all__ = sorted(_HOMES)
