@@ -116,9 +116,16 @@ def play_on_gymnasium(loaded, env_id: str, steps: int = 12) -> None:
 QUICK = {("q-learning", "blackjack-tuple"), ("q-learning", "host-discretized")}
 
 
+def sharing(algo: str, name: str, trained_by: str, *marks):
+    """The cell as a pytest param that runs on the same pytest-xdist worker as every other cell
+    reading the run its `trained_by` fixture trains for (algo, family), so the run is trained once
+    in the suite, not once per worker (`python3 dev.py test` distributes by these groups)."""
+    return pytest.param(algo, name, marks=[*marks, pytest.mark.xdist_group(f"paths-{trained_by}-{algo}-{name}")])
+
+
 def quick_first(algo: str, name: str):
     quick = algo == "random" or (algo, name) in QUICK or expected(algo, FAMILIES[name], "train") is not None
-    return pytest.param(algo, name, marks=() if quick else pytest.mark.slow)
+    return sharing(algo, name, "python", *(() if quick else (pytest.mark.slow,)))
 
 
 @pytest.mark.parametrize("algo,name", [quick_first(a, n) for a, n, op in cells(["train"])])
@@ -132,7 +139,7 @@ def test_python_train(algo, name, python_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["evaluate"])])
+@pytest.mark.parametrize("algo,name", [sharing(a, n, "python") for a, n, op in cells(["evaluate"])])
 def test_python_evaluate(algo, name, python_runs):
     report = qlearn.evaluate(qlearn.load(python_runs(algo, name)), episodes=2)
     assert len(report["per_seed_mean_return"]) == 2 and np.isfinite(report["mean_return"])
@@ -148,13 +155,13 @@ def test_python_resume_after_a_stop(algo, name, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["act"])])
+@pytest.mark.parametrize("algo,name", [sharing(a, n, "python") for a, n, op in cells(["act"])])
 def test_python_load_and_act_on_gymnasium(algo, name, python_runs):
     play_on_gymnasium(qlearn.load(python_runs(algo, name)), FAMILIES[name].env)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", [(a, n) for a, n, op in cells(["watch"])])
+@pytest.mark.parametrize("algo,name", [sharing(a, n, "python") for a, n, op in cells(["watch"])])
 def test_python_watch_to_a_gif(algo, name, python_runs, tmp_path):
     gif = tmp_path / "play.gif"
     played = qlearn.watch.play(python_runs(algo, name), gif=gif, max_steps=4, show=None, delay=0)
@@ -171,9 +178,14 @@ COMMAND_ALGOS = {"train": ALGOS}
 ONE_OF_EACH_KIND = ("q-learning", "random", "dqn")  # test_the_grid_covers_... checks every kind is here
 
 
-def command_cells(operation: str) -> list[tuple[str, str]]:
+def command_pairs(operation: str) -> list[tuple[str, str]]:
     algos = COMMAND_ALGOS.get(operation, ONE_OF_EACH_KIND)
     return [(algo, name) for algo, name, _ in cells([operation]) if algo in algos]
+
+
+def command_cells(operation: str) -> list:
+    """The command's cells of `operation`, each grouped with the others that read its trained run."""
+    return [sharing(algo, name, "command") for algo, name in command_pairs(operation)]
 
 
 def qlearn_command(*args) -> subprocess.CompletedProcess:
@@ -271,7 +283,7 @@ def test_the_grid_covers_every_algo_family_and_operation():
     assert covered == {(algo, name) for algo in ALGOS for name in FAMILIES}
     assert {op for *_, op in cells()} == set(grid_table.OPERATIONS)
     # The command trains every algo and runs every other operation for each kind of agent.
-    assert {algo for algo, _ in command_cells("train")} == set(ALGOS)
+    assert {algo for algo, _ in command_pairs("train")} == set(ALGOS)
     assert {kind_of_algo(algo) for algo in ONE_OF_EACH_KIND} == {kind_of_algo(algo) for algo in ALGOS}
     # Every kind of outcome is a real cell: neither the refusals nor the runs are empty sets.
     outcomes = {expected(algo, FAMILIES[name], op) for algo, name, op in cells()}
