@@ -25,3 +25,21 @@ if not os.environ.get(_SESSION_VARIABLE):
 os.environ["QLEARN_CACHE_DIR"] = os.environ[_SESSION_VARIABLE]
 
 import qlearn  # noqa: E402,F401  (sets XLA_FLAGS and the compilation cache before any test imports jax)
+
+
+def pytest_collection_modifyitems(items):
+    """Run each module's tests that share a module-scoped fixture on one pytest-xdist worker.
+
+    Such a fixture (a training, a server, a built report) is made once per worker that runs one
+    of its tests; spread over both workers, it was made twice. A test that already names its
+    group (the docs, the path grid's cells) keeps it. Only `--dist loadgroup` (`python3 dev.py
+    test`) reads the groups; other runs ignore them.
+    """
+    import pytest
+
+    for item in items:
+        if item.get_closest_marker("xdist_group"):
+            continue
+        definitions = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        if any(defs[-1].scope == "module" for defs in definitions.values() if defs):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
