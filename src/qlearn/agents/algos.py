@@ -2,7 +2,9 @@
 config validation read them)."""
 
 TABULAR_RULES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
-DEEP_ALGOS = ("q-network", "dqn")
+# Continuous-action actor-critics (TD3, SAC): deep agents of a kind of their own (training/kinds.py).
+CONTINUOUS_ALGOS = ("td3", "sac")
+DEEP_ALGOS = ("q-network", "dqn", *CONTINUOUS_ALGOS)
 ALGOS = (*TABULAR_RULES, "random", *DEEP_ALGOS)
 EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
 TIE_BREAKS = ("random", "first")
