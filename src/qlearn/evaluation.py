@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import qlearn.mdp as mdp
-from qlearn.agents.random_agent import RandomAgent
+from qlearn.agents.random_agent import random_agent_for
 from qlearn.precision import q_precision
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
@@ -36,7 +36,9 @@ def rollouts(env, agent, agent_state, params, key: jax.Array, episodes: int, exp
     Returns a dict of `return`, `length`, `terminated`, `truncated`, `success`, `penalties`.
     """
     limit = eval_step_limit(env.spec)
-    n_noise = env.noise_size + 1
+    act_shape = getattr(agent, "act_noise_shape", None)  # None: one uniform (epsilon-greedy, ties)
+    n_act = 1 if act_shape is None else int(np.prod(act_shape))
+    n_noise = env.noise_size + n_act
 
     def episode(key):
         reset_key, noise_key = jax.random.split(key)
@@ -45,9 +47,10 @@ def rollouts(env, agent, agent_state, params, key: jax.Array, episodes: int, exp
 
         def step(carry, u):
             obs, env_state, finished, totals = carry
-            action = agent.act(agent_state, obs, u[-1], explore=explore)
+            u_act = u[-1] if act_shape is None else u[env.noise_size:].reshape(act_shape)
+            action = agent.act(agent_state, obs, u_act, explore=explore)
             obs, env_state, reward, terminated, truncated, info = env.step_with_noise(
-                u[:-1], env_state, action, params)
+                u[:env.noise_size], env_state, action, params)
             live = ~finished
             totals = {
                 "return": totals["return"] + jnp.where(live, reward, 0.0),
@@ -91,7 +94,7 @@ def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_e
     part (and the eager key and policy operations between them, each compiled on its own): the
     keys are made inside it, exactly as `evaluate_states` has always split them.
     """
-    random_agent = RandomAgent()
+    random_agent = random_agent_for(env.spec)
 
     def program(agent_states, seed):
         eval_key, random_key = jax.random.split(jax.random.key(seed))
@@ -191,7 +194,7 @@ def random_baseline(env, params, key: jax.Array, episodes: int) -> dict[str, Any
     """The uniformly random policy: exact where the table allows, else simulated."""
     if has_exact_table(env):
         return exact_random_baseline(env)
-    agent = RandomAgent()
+    agent = random_agent_for(env.spec)
     state = agent.init(key, env.spec)
     if getattr(env, "is_host", False):
         from qlearn.training.host_envs import host_rollouts

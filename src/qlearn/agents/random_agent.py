@@ -53,3 +53,41 @@ class RandomAgent:
         """[S, A] the uniform policy."""
         del explore
         return jnp.full((n_states, state.n_actions), 1.0 / state.n_actions)
+
+
+@dataclasses.dataclass(frozen=True)
+class BoxRandomAgent(RandomAgent):
+    """Uniformly random actions in a Box: each dimension uniform in [low, high] (the baseline of
+    TD3 and SAC). `act` takes one uniform per action dimension (`act_noise_shape`)."""
+
+    low: tuple[float, ...] = (0.0,)
+    high: tuple[float, ...] = (1.0,)
+
+    def __post_init__(self):
+        object.__setattr__(self, "noise_size", len(self.low))
+
+    @property
+    def act_noise_shape(self) -> tuple[int, ...]:
+        return (len(self.low),)
+
+    def init(self, key: jax.Array, spec) -> RandomState:
+        del key, spec
+        return RandomState(step=jnp.int32(0), episode=jnp.int32(0), n_actions=1)
+
+    def act(self, state: RandomState, obs, u, explore: bool = True):
+        """[A] float32: low + u * (high - low), u [A] uniforms."""
+        del state, obs, explore
+        low, high = jnp.asarray(self.low, jnp.float32), jnp.asarray(self.high, jnp.float32)
+        return low + jnp.broadcast_to(jnp.asarray(u, jnp.float32), low.shape) * (high - low)
+
+
+def random_agent_for(spec) -> RandomAgent:
+    """The random baseline of `spec`'s actions: a uniform index of Discrete actions, or a uniform
+    point of a Box (flattened to its `action_shape`'s size)."""
+    if spec.n_actions is None and spec.action_shape:
+        import math
+
+        size = math.prod(spec.action_shape)
+        return BoxRandomAgent(low=tuple(float(x) for x in spec.action_low)[:size],
+                              high=tuple(float(x) for x in spec.action_high)[:size])
+    return RandomAgent()

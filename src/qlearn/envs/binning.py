@@ -80,8 +80,8 @@ def continuous_action_refusal(spec, who: str) -> QlearnError:
             "(in Python wrappers=[{'kind': 'discrete_actions', 'n': 5}]).")
     return QlearnError(
         f"{spec.id} has a {int(np.prod(shape))}-dimensional continuous action space (a Box of shape {shape}), which "
-        f"{who} cannot use and --discrete-actions cannot bin (it bins a one-dimensional action); such an env needs "
-        "a continuous-action method (DDPG, TD3 or SAC), which qlearn does not have.")
+        f"{who} cannot use; train it with --algo td3 or --algo sac, which act in a Box of any dimension "
+        "(--discrete-actions bins only a one-dimensional action).")
 
 
 def action_levels(spec, n) -> np.ndarray:

@@ -202,7 +202,7 @@ def from_gymnasium_env(gym_env: gymnasium.Env, env_id: str | None = None, kwargs
 
 
 # Gymnasium's env families whose dependencies one of qlearn's extras installs (pyproject.toml).
-EXTRAS = {"gymnasium.envs.box2d": "box2d"}
+EXTRAS = {"gymnasium.envs.box2d": "box2d", "gymnasium.envs.mujoco": "mujoco"}
 
 
 def _gymnasium_make(env_id: str, kwargs: dict) -> gymnasium.Env:

@@ -208,7 +208,8 @@ class LoadedRun:
                 jax.tree.map(lambda x: x[lane], states), obs, u, explore=False))
         u = np.random.default_rng(seed).random()
         obs = np.asarray(obs, np.int32 if self.env.spec.n_states is not None else np.float32)
-        return int(self._greedy(self.agent_states, lane, obs, u))
+        action = np.asarray(self._greedy(self.agent_states, lane, obs, u))
+        return int(action) if action.ndim == 0 else action  # a Box's action (TD3, SAC) as an array
 
     def metrics(self):
         """metrics.csv as a pandas DataFrame (checked: its columns there, numbers, one row per episode

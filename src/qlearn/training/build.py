@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from qlearn.agents.continuous_config import ContinuousConfig
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.errors import QlearnError
 from qlearn.training.config import METRIC_COLUMNS, TrainConfig, is_schedule, validate
 from qlearn.training.kinds import kind_of
+
+CONTINUOUS_FIELDS = frozenset(f.name for f in dataclasses.fields(ContinuousConfig))
 
 
 def make_env(config: TrainConfig):
@@ -69,7 +72,7 @@ def prepare(config: TrainConfig, env=None, points: list[dict[str, Any]] | None =
     if env is None:
         env = make_env(config)
     spec = env.spec
-    if spec.n_actions is None:
+    if spec.n_actions is None and kind_of(config).name != "continuous":
         raise unusable_actions(spec, config.algo)
     if not spec.is_tabular and kind_of(config).needs_table:
         raise QlearnError(
@@ -115,13 +118,18 @@ def resolve_config(config: TrainConfig | None, env, overrides: dict[str, Any]) -
     config = config or TrainConfig()
     dqn_names = {f.name for f in dataclasses.fields(DQNConfig)} - {f.name for f in dataclasses.fields(TrainConfig)}
     dqn_overrides = {k: overrides.pop(k) for k in list(overrides) if k in dqn_names}
+    continuous_overrides = {k: overrides.pop(k) for k in list(overrides) if k in CONTINUOUS_FIELDS}
     unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(TrainConfig)})
     if unknown:
-        raise QlearnError(f"train() got unknown option(s) {', '.join(unknown)}; see qlearn.TrainConfig and "
-                          "qlearn.agents.dqn.DQNConfig for the options.")
+        raise QlearnError(f"train() got unknown option(s) {', '.join(unknown)}; see qlearn.TrainConfig, "
+                          "qlearn.agents.dqn.DQNConfig and qlearn.agents.continuous_config.ContinuousConfig for the "
+                          "options.")
     config = dataclasses.replace(config, **overrides)
     if dqn_overrides:
         config = dataclasses.replace(config, dqn=dataclasses.replace(config.dqn_config(), **dqn_overrides))
+    if continuous_overrides:
+        config = dataclasses.replace(config, continuous=dataclasses.replace(config.continuous_config(),
+                                                                            **continuous_overrides))
     if env is not None and not isinstance(env, str):
         base, wrappers = unwrap(env)
         config = dataclasses.replace(config, env=base.spec.id, env_kwargs=dict(base.spec.kwargs), wrappers=wrappers)

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
+from qlearn.agents.algos import ALGOS, CONTINUOUS_ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
+from qlearn.agents.continuous_config import ContinuousConfig, replay_defaults
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
 from qlearn.errors import QlearnError
 
@@ -42,7 +43,8 @@ class TrainConfig:
         wrappers: wrappers applied to the env in order, each a dict such as
             {"kind": "discretize", "bins": [6, 6, 12, 12]} or {"kind": "discrete_actions", "n": 5}
             (see `qlearn.envs.wrappers`).
-        algo: "q-learning", "sarsa", "expected-sarsa", "double-q", "random", "q-network" or "dqn".
+        algo: "q-learning", "sarsa", "expected-sarsa", "double-q", "random", "q-network", "dqn",
+            or for continuous (Box) actions "td3" or "sac".
         episodes: episodes each seed trains for (deep agents: at most; `steps` may end it first).
         seeds: number of independent seeds per grid point.
         seed: the root seed; seed i of every grid point uses the i-th split of `key(seed)`.
@@ -72,6 +74,9 @@ class TrainConfig:
         dqn: the deep agent's parts and sizes (`qlearn.agents.dqn_config.DQNConfig`, or a dict of
             some of its fields, which update the algo's defaults); None: defaults.
         preset: the name of the preset this config started from (`qlearn.presets`), for the record.
+        continuous: TD3's and SAC's own settings (`qlearn.agents.continuous_config.ContinuousConfig`,
+            or a dict of some of its fields); None: defaults. Their replay and network settings
+            are `dqn`'s fields.
     """
 
     env: str = "Taxi-v4"
@@ -99,10 +104,13 @@ class TrainConfig:
     solve_episodes: int = 100
     dqn: DQNConfig | None = None
     preset: str | None = None
+    continuous: ContinuousConfig | None = None
 
     def __post_init__(self):
         if isinstance(self.dqn, dict):  # `train(dqn={"buffer_size": 2000})`: the algo's defaults, updated
             object.__setattr__(self, "dqn", dqn_config_from_mapping(self.dqn, self.algo))
+        if isinstance(self.continuous, dict):
+            object.__setattr__(self, "continuous", continuous_config_from_mapping(self.continuous))
 
     @property
     def is_deep(self) -> bool:
@@ -113,7 +121,11 @@ class TrainConfig:
         """The deep agent's config: `dqn`, or the algo's default (chapter 5's Q-network, a DQN)."""
         if self.dqn is not None:
             return self.dqn
-        return q_network_config() if self.algo == "q-network" else DQNConfig()
+        return default_dqn_config(self.algo)
+
+    def continuous_config(self) -> ContinuousConfig:
+        """TD3's and SAC's own settings: `continuous`, or the defaults."""
+        return ContinuousConfig() if self.continuous is None else self.continuous
 
     def hyperparameters(self) -> dict[str, Any]:
         """The values a grid point holds, as this config gives them (numbers or lists): GRID_PARAMS,
@@ -149,6 +161,8 @@ class TrainConfig:
                 out[name] = schedule_to_dict(getattr(self, name))
         if self.dqn is not None:
             out["dqn"] = self.dqn.to_dict()
+        if self.continuous is not None:
+            out["continuous"] = self.continuous.to_dict()
         return out
 
     @classmethod
@@ -159,6 +173,8 @@ class TrainConfig:
                 data[name] = schedule_from_dict(data[name])
         if isinstance(data.get("dqn"), dict):
             data["dqn"] = DQNConfig.from_dict(data["dqn"])
+        if isinstance(data.get("continuous"), dict):
+            data["continuous"] = ContinuousConfig.from_dict(data["continuous"])
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
@@ -170,8 +186,25 @@ def dqn_config_from_mapping(fields: dict[str, Any], algo: str) -> DQNConfig:
     unknown = sorted(str(name) for name in fields if name not in valid)
     if unknown:
         raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the DQNConfig fields are {', '.join(valid)}.")
-    base = q_network_config() if algo == "q-network" else DQNConfig()
-    return dataclasses.replace(base, **fields)
+    return dataclasses.replace(default_dqn_config(algo), **fields)
+
+
+def default_dqn_config(algo: str) -> DQNConfig:
+    """The replay and network settings `algo` starts from: chapter 5's Q-network, a DQN's, or
+    TD3's and SAC's own (`qlearn.agents.continuous_config.replay_defaults`)."""
+    if algo in CONTINUOUS_ALGOS:
+        return replay_defaults(algo)
+    return q_network_config() if algo == "q-network" else DQNConfig()
+
+
+def continuous_config_from_mapping(fields: dict[str, Any]) -> ContinuousConfig:
+    """ContinuousConfig() with `fields` replaced; an unknown name is refused in one sentence."""
+    valid = [f.name for f in dataclasses.fields(ContinuousConfig)]
+    unknown = sorted(str(name) for name in fields if name not in valid)
+    if unknown:
+        raise QlearnError(f"continuous got unknown field(s) {', '.join(unknown)}; the ContinuousConfig fields are "
+                          f"{', '.join(valid)}.")
+    return dataclasses.replace(ContinuousConfig(), **fields)
 
 
 def is_schedule(value) -> bool:
@@ -247,5 +280,8 @@ def validate(config: TrainConfig) -> None:
         value = getattr(config, name)
         if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):
             raise QlearnError(f"{name} must be a whole number >= 1 (or None), got {value!r}.")
+    if config.continuous is not None and config.algo not in CONTINUOUS_ALGOS:
+        raise QlearnError(f"continuous settings are TD3's and SAC's, and the algo is {config.algo}; use --algo td3 "
+                          "or --algo sac, or drop them.")
     if config.is_deep and config.exploration != "epsilon-greedy":
         raise QlearnError(f"{config.algo} explores epsilon-greedily; got exploration {config.exploration!r}.")

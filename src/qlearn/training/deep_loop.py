@@ -60,11 +60,26 @@ def learn_round(agent, state, active, update_noise=None):
     return jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), state, update_noise)[0]
 
 
+def act_uniforms(agent, noise: jax.Array, env_noise: int) -> jax.Array:
+    """The uniforms `agent.act` takes out of an env step's noise [E, env_noise + agent.noise_size]:
+    the last one (a DQN's epsilon-greedy draw, [E]), or an actor-critic's [E, *act_noise_shape]."""
+    shape = getattr(agent, "act_noise_shape", None)
+    return noise[:, -1] if shape is None else noise[:, env_noise:].reshape(noise.shape[0], *shape)
+
+
+def first_actions(agent) -> jax.Array:
+    """[E] int32 zeros (a DQN's action indices), or [E, *act_noise_shape] float32 (continuous actions)."""
+    shape = getattr(agent, "act_noise_shape", None)
+    if shape is None:
+        return jnp.zeros(agent.num_envs, jnp.int32)
+    return jnp.zeros((agent.num_envs, *shape), jnp.float32)
+
+
 def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
     """`iteration(lane, noise, reset_states, update_noise, params) -> (lane, rows)`.
 
-    `noise` [F, E, env.noise_size + 1] are the uniforms of the F env steps (the last one of each
-    env step picks the epsilon-greedy action); `reset_states` [F, E] the start states an ending
+    `noise` [F, E, env.noise_size + agent.noise_size] are the uniforms of the F env steps (the
+    agent's share of each env step picks its action, see `act_uniforms`); `reset_states` [F, E] the start states an ending
     episode moves to; `update_noise` [G, agent.update_noise_size] the uniforms each gradient
     step samples its batch with. `rows` [F, E, 7] are METRIC_COLUMNS and the finished flag, as
     in the tabular step.
@@ -77,7 +92,7 @@ def make_iteration(env, agent, episodes: int, steps: int | None) -> Callable:
     def one_env_step(lane, noise, reset_state, params):
         active = is_active(lane, episodes, steps)
         mask = jnp.full(n_envs, active.astype(jnp.float32))
-        action = act(lane.agent, lane.obs, noise[:, -1])
+        action = act(lane.agent, lane.obs, act_uniforms(agent, noise, env_noise))
         next_obs, env_state, reward, terminated, truncated, info = env_step(
             noise[:, :env_noise], lane.env_state, action, params, reset_state)
         done = terminated | truncated
@@ -105,7 +120,7 @@ def start_lane(env, agent, agent_state, params, key: jax.Array, act_key=None):
     del agent_state, act_key
     keys = jax.random.split(key, agent.num_envs)
     obs, env_state = jax.vmap(lambda k: env.reset(k, params))(keys)
-    return env_state, obs, jnp.zeros(agent.num_envs, jnp.int32), jnp.zeros((agent.num_envs, 3), jnp.float32)
+    return env_state, obs, first_actions(agent), jnp.zeros((agent.num_envs, 3), jnp.float32)
 
 
 def make_block(env, agent, episodes: int, steps: int | None) -> Callable:

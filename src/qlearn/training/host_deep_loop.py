@@ -1,4 +1,5 @@
-"""The host-side loop for deep agents: DQN and the Q-network on any Gymnasium env with discrete actions.
+"""The host-side loop for deep agents: DQN and the Q-network on any Gymnasium env with discrete actions,
+TD3 and SAC on any with Box actions.
 
 All lanes' envs (L lanes x E = `agent.num_envs` envs each) are sub-envs of one Gymnasium
 `SyncVectorEnv` that resets an ending episode in the same step, so a step hands back the reset
@@ -28,7 +29,8 @@ from qlearn.agents.base import Transition
 from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
 from qlearn.training.deep_loop import NO_STEP_LIMIT, learn_round
-from qlearn.training.host_envs import batched_act, final_obs, host_rollouts, lane_envs, obs_array, step_flags, vector_env
+from qlearn.training.host_envs import (act_uniforms, action_dtype, batched_act, final_obs, flat_actions, host_rollouts,
+                                       lane_envs, obs_array, step_flags, vector_env)
 from qlearn.training.lanes import Lane, initial_agent_states
 from qlearn.training.result import TrainResult
 
@@ -57,11 +59,12 @@ def make_host_step(agent) -> Callable:
     return jax.jit(step, donate_argnums=0)
 
 
-def idle_transitions(obs: np.ndarray, n_lanes: int, n_envs: int) -> Transition:
+def idle_transitions(obs: np.ndarray, n_lanes: int, n_envs: int, agent) -> Transition:
     """[L, E] transitions with mask 0 (neither stored nor counted): what the first step, which
     only acts, observes."""
     zeros = np.zeros((n_lanes, n_envs))
-    return Transition(obs=obs, action=zeros.astype(np.int32), reward=zeros.astype(np.float32), next_obs=obs,
+    actions = np.zeros((n_lanes, n_envs, *(getattr(agent, "act_noise_shape", None) or ())), action_dtype(agent))
+    return Transition(obs=obs, action=actions, reward=zeros.astype(np.float32), next_obs=obs,
                       terminated=zeros.astype(bool), truncated=zeros.astype(bool),
                       next_action=np.full((n_lanes, n_envs), -1, np.int32), mask=zeros.astype(np.float32))
 
@@ -95,7 +98,7 @@ def lane_active(run: HostRun, episodes: int, steps: int | None) -> np.ndarray:
     return (run.episodes_done < episodes) & (run.steps_done < limit)
 
 
-def env_step(run: HostRun, active: np.ndarray, n_envs: int) -> Transition:
+def env_step(run: HostRun, active: np.ndarray, n_envs: int, dtype=np.int32) -> Transition:
     """Step every sub-env with its action, file finished episodes; the [L, E] transitions (mask:
     the lane's activity) with the FINAL obs as next_obs. Sets `run.obs` to the next obs (reset
     obs where an episode ended)."""
@@ -110,7 +113,7 @@ def env_step(run: HostRun, active: np.ndarray, n_envs: int) -> Transition:
     # numpy arrays, which the jitted call moves to the device with its other arguments (one
     # transfer per array by hand cost more than the env step).
     lanes = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
-    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(np.int32)), reward=lanes(reward),
+    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(dtype)), reward=lanes(reward),
                             next_obs=lanes(final_obs(next_obs, infos, terminated | truncated)),
                             terminated=lanes(terminated), truncated=lanes(truncated),
                             next_action=np.full((n_lanes, n_envs), -1, np.int32),
@@ -141,11 +144,11 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
     learning = lane_active(run, episodes, steps)  # learns after the steps it was active for
     frequency = agent.config.train_frequency
     for step in range(frequency):
-        transition = env_step(run, lane_active(run, episodes, steps), n_envs)
+        transition = env_step(run, lane_active(run, episodes, steps), n_envs, action_dtype(agent))
         obs = run.obs.reshape(n_lanes, n_envs, *run.obs.shape[1:])
-        u = run.rng.random((n_lanes, n_envs), np.float32)
+        u = act_uniforms(run.rng, agent, n_lanes, n_envs)
         run.states, actions = host_step(run.states, transition, learning, step == frequency - 1, obs, u)
-        run.actions = np.asarray(actions).ravel()
+        run.actions = flat_actions(actions)
 
 
 def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
@@ -159,10 +162,10 @@ def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
     rng = np.random.default_rng(config.seed)
     states = initial_agent_states(config, env, agents, kind)
     obs_lanes = obs.reshape(n_lanes, n_envs, *obs.shape[1:])
-    idle = idle_transitions(obs_lanes, n_lanes, n_envs)
+    idle = idle_transitions(obs_lanes, n_lanes, n_envs, agent)
     states, actions = host_step(states, idle, np.zeros(n_lanes, bool), False, obs_lanes,
-                                rng.random((n_lanes, n_envs), np.float32))
-    actions = np.asarray(actions).ravel()
+                                act_uniforms(rng, agent, n_lanes, n_envs))
+    actions = flat_actions(actions)
     run = HostRun(vec=vec, states=states, obs=obs, actions=actions, running=np.zeros((n_lanes * n_envs, 3)),
                   metrics=np.zeros((n_lanes, config.episodes, len(METRIC_COLUMNS)), np.float32),
                   episodes_done=np.zeros(n_lanes, np.int64), steps_done=np.zeros(n_lanes, np.int64), rng=rng)
@@ -175,7 +178,7 @@ def as_lanes(run: HostRun, n_envs: int) -> Lane:
     per_lane = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
     # A copy: the loop donates its states to the next step.
     return Lane(agent=jax.tree.map(jnp.copy, run.states), env_state=None, obs=jnp.asarray(per_lane(run.obs)),
-                action=jnp.asarray(per_lane(run.actions.astype(np.int32))),
+                action=jnp.asarray(per_lane(run.actions)),
                 episode_totals=jnp.asarray(per_lane(run.running), jnp.float32), metrics=jnp.asarray(run.metrics),
                 key_data=jnp.zeros((n_lanes, 2), jnp.uint32))
 

@@ -104,6 +104,24 @@ def step_flags(infos: dict, reward: np.ndarray, terminated: np.ndarray, truncate
     return penalty, success
 
 
+def act_uniforms(rng: np.random.Generator, agent, n_lanes: int, n_envs: int) -> np.ndarray:
+    """[L, N] float32 uniforms for a batched act (a DQN's one per env), or [L, N, *act_noise_shape]
+    (an actor-critic's one per action dimension)."""
+    return rng.random((n_lanes, n_envs, *(getattr(agent, "act_noise_shape", None) or ())), np.float32)
+
+
+def flat_actions(actions) -> np.ndarray:
+    """[L * N, ...] the vector env's actions from a batched act's [L, N, ...] (int32 indices, or a
+    Box's float32 actions [L, N, A])."""
+    actions = np.asarray(actions)
+    return actions.reshape(actions.shape[0] * actions.shape[1], *actions.shape[2:])
+
+
+def action_dtype(agent):
+    """The dtype of the actions `agent.act` returns: float32 for continuous actions, else int32."""
+    return np.float32 if getattr(agent, "act_noise_shape", None) is not None else np.int32
+
+
 def batched_act(agent, explore: bool) -> Callable:
     """`act(states [L], obs [L, N, ...], u [L, N]) -> [L, N]` actions, jitted: every lane's agent
     on N observations at once."""
@@ -132,7 +150,7 @@ def host_rollouts(env, agent, agent_states, episodes: int, seed: int, explore: b
         for first in range(0, episodes, per_round):
             index = first + np.arange(per_round)
             seeds = (seed * 1_000_003 + np.arange(n_lanes)[:, None] * episodes + index[None, :]) % 2**32
-            rows = _one_episode_each(vec, act, agent_states, seeds, limit, rng)
+            rows = _one_episode_each(vec, agent, act, agent_states, seeds, limit, rng)
             keep = index < episodes
             for name in names:
                 out[name][:, index[keep]] = rows[name][:, keep]
@@ -141,7 +159,7 @@ def host_rollouts(env, agent, agent_states, episodes: int, seed: int, explore: b
     return out
 
 
-def _one_episode_each(vec, act, agent_states, seeds: np.ndarray, limit: int, rng) -> dict[str, np.ndarray]:
+def _one_episode_each(vec, agent, act, agent_states, seeds: np.ndarray, limit: int, rng) -> dict[str, np.ndarray]:
     """Play one episode in every sub-env ([L, N] of them, seeded by `seeds` [L, N]): [L, N] totals;
     an episode not over after `limit` steps counts as truncated."""
     shape = seeds.shape
@@ -150,8 +168,8 @@ def _one_episode_each(vec, act, agent_states, seeds: np.ndarray, limit: int, rng
     flags = {name: np.zeros(shape[0] * shape[1], bool) for name in ("terminated", "truncated", "success")}
     over = np.zeros(shape[0] * shape[1], bool)
     for _ in range(limit):
-        u = jnp.asarray(rng.random(shape), jnp.float32)
-        actions = np.asarray(act(agent_states, jnp.asarray(obs.reshape(*shape, *obs.shape[1:])), u)).ravel()
+        u = jnp.asarray(act_uniforms(rng, agent, *shape))
+        actions = flat_actions(act(agent_states, jnp.asarray(obs.reshape(*shape, *obs.shape[1:])), u))
         next_obs, reward, terminated, truncated, infos = vec.step(actions)
         penalty, success = step_flags(infos, reward, terminated, truncated)
         live = ~over

@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable
 
-from qlearn.agents.algos import DEEP_ALGOS
+from qlearn.agents.algos import CONTINUOUS_ALGOS, DEEP_ALGOS
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
 
 
@@ -31,7 +31,7 @@ class AgentKind:
     """The hooks of one kind of agent (see the module docstring).
 
     Attributes:
-        name: "tabular", "random" or "deep".
+        name: "tabular", "random", "deep" or "continuous" (TD3, SAC).
         needs_table: the agent learns a Q-table, so the env's observations must be discrete.
         structures: `(config) -> list[TrainConfig] | None` one config per combination of the
             structural fields a grid lists (a deep agent's layer sizes, ...): their lanes cannot
@@ -191,12 +191,36 @@ def _deep_kind() -> AgentKind:
         checked_parts=_network_numbers, divergence_hint=_learning_rate_hint, check_memory=_network_memory)
 
 
+def _continuous_kind() -> AgentKind:
+    """TD3 and SAC: the deep kind's loops and evaluations, their own agents, stats and files."""
+    import qlearn.training.agent_files as agent_files
+    import qlearn.training.continuous_loop as continuous
+    import qlearn.training.deep_loop as deep_loop
+    from qlearn.training.greedy_evaluations import GreedyEvaluations
+    from qlearn.training.host_deep_loop import train_host_deep
+
+    return AgentKind(
+        name="continuous", needs_table=False, structures=deep_loop.structures,
+        exploration_fraction=continuous.no_fraction, program_options=continuous.no_options,
+        build_agent=continuous.build_agent, lane_numbers=deep_loop.lane_numbers,
+        start_lane=deep_loop.start_lane, block_steps=deep_loop.block_steps,
+        make_block=deep_loop.make_block, chunk_length=deep_loop.chunk_length, lane_stats=continuous.lane_stats,
+        summariser=GreedyEvaluations, train_host=train_host_deep,
+        save_state=continuous.save_networks, load_state=agent_files.load_network,
+        saved_network=continuous.no_network, summary_extras=deep_loop.summary_extras,
+        checked_parts=continuous.checked_parts, divergence_hint=continuous.divergence_hint,
+        check_memory=continuous.check_lanes_memory)
+
+
+_MAKERS = {"deep": _deep_kind, "continuous": _continuous_kind}
 _KINDS: dict[str, AgentKind] = {}
 
 
 def kind_of(config: TrainConfig) -> AgentKind:
     """The agent kind of `config.algo` (built once per process)."""
-    name = "deep" if config.algo in DEEP_ALGOS else "random" if config.algo == "random" else "tabular"
+    name = ("continuous" if config.algo in CONTINUOUS_ALGOS else "deep" if config.algo in DEEP_ALGOS
+            else "random" if config.algo == "random" else "tabular")
     if name not in _KINDS:
-        _KINDS[name] = _deep_kind() if name == "deep" else _tabular_kind(name, needs_table=name == "tabular")
+        make = _MAKERS.get(name, lambda: _tabular_kind(name, needs_table=name == "tabular"))
+        _KINDS[name] = make()
     return _KINDS[name]
