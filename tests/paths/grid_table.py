@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
-from qlearn.agents.algos import ALGOS, DEEP_ALGOS, TABULAR_RULES
+from qlearn.agents.algos import ALGOS, CONTINUOUS_ALGOS, DEEP_ALGOS, TABULAR_RULES
 
 import path_envs
 
@@ -58,15 +58,18 @@ FAMILIES = {
 
 # What a refusal's one sentence must say, by reason.
 NEEDS_BINNED_ACTIONS = r"continuous action space .* --discrete-actions N"
-CANNOT_BIN_ACTIONS = r"2-dimensional continuous action space .* --discrete-actions cannot bin .* continuous-action method"
+CANNOT_BIN_ACTIONS = r"2-dimensional continuous action space .* --algo td3 or --algo sac .* --discrete-actions bins only"
+NEEDS_BOX_ACTIONS = r"has discrete actions and (td3|sac) acts in a continuous \(Box\) action space; use --algo dqn"
 NEEDS_TABLE = r"continuous observation space .* needs a Q-table .* --discretize"
 NO_HOST_RESUME = r"through Gymnasium, whose env state qlearn cannot checkpoint; only runs on native envs resume"
 
 
 def kind_of_algo(algo: str) -> str:
-    """"tabular" (a Q-table), "random" or "deep" (a network)."""
+    """"tabular" (a Q-table), "random", "continuous" (an actor-critic) or "deep" (a Q-network)."""
     if algo in TABULAR_RULES:
         return "tabular"
+    if algo in CONTINUOUS_ALGOS:
+        return "continuous"
     if algo in DEEP_ALGOS:
         return "deep"
     assert algo == "random", f"a new algo {algo!r}: say which kind it is here"
@@ -75,6 +78,8 @@ def kind_of_algo(algo: str) -> str:
 
 def training_outcome(algo: str, family: Family) -> str | None:
     """None: `algo` trains on `family`; else the pattern of the sentence it refuses with."""
+    if kind_of_algo(algo) == "continuous":
+        return None if family.actions.startswith("box") else NEEDS_BOX_ACTIONS
     if family.actions == "box-2d":
         return CANNOT_BIN_ACTIONS
     if family.actions == "box-1d":

@@ -41,18 +41,19 @@ MAX_EPISODE_STEPS = 30
 
 def budget(algo: str) -> dict:
     """The tiny budget of a Python cell (two seeds, a few episodes or a few hundred steps)."""
-    if kind_of_algo(algo) != "deep":
+    if kind_of_algo(algo) not in ("deep", "continuous"):
         return {"episodes": 6, "seeds": 2, "eval_episodes": 2, "chunk_steps": 64}
-    small = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "hidden": (16,)} if algo == "dqn" else {}
+    small = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "hidden": (16,)} if algo != "q-network" else {}
     return {"steps": 160, "episodes": 1000, "seeds": 2, "eval_episodes": 2, "eval_every": 80, "solve_episodes": 2,
             "dqn": small}
 
 
 def flags(algo: str) -> list[str]:
     """The same budget as command-line flags."""
-    if kind_of_algo(algo) != "deep":
+    if kind_of_algo(algo) not in ("deep", "continuous"):
         return ["--episodes", "6", "--seeds", "2", "--eval-episodes", "2", "--chunk-steps", "64"]
-    small = ["--learning-starts", "40", "--buffer-size", "400", "--batch-size", "16", "--hidden", "16"] if algo == "dqn" else []
+    small = ["--learning-starts", "40", "--buffer-size", "400", "--batch-size", "16", "--hidden", "16"] \
+        if algo != "q-network" else []
     return ["--steps", "160", "--seeds", "2", "--eval-episodes", "2", "--eval-every", "80", "--solve-episodes", "2", *small]
 
 
@@ -168,7 +169,7 @@ def test_python_watch_to_a_gif(algo, name, python_runs, tmp_path):
 # CPU (every algo for every operation would add minutes to the suite). Issue 17's own command runs
 # as it was typed (`test_issue_17s_random_agent_command`).
 COMMAND_ALGOS = {"train": ALGOS}
-ONE_OF_EACH_KIND = ("q-learning", "random", "dqn")  # test_the_grid_covers_... checks every kind is here
+ONE_OF_EACH_KIND = ("q-learning", "random", "dqn", "sac")  # test_the_grid_covers_... checks every kind is here
 
 
 def command_cells(operation: str) -> list[tuple[str, str]]:

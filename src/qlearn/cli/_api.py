@@ -35,6 +35,20 @@ def dqn_config_class():
     return DQNConfig
 
 
+def continuous_config_class():
+    """`ContinuousConfig`, TD3's and SAC's own settings (jax-free)."""
+    from qlearn.agents.continuous_config import ContinuousConfig
+
+    return ContinuousConfig
+
+
+def default_dqn_config(algo: str):
+    """The replay and network settings `algo` starts from (a DQN's, chapter 5's, TD3's or SAC's)."""
+    from qlearn.training.config import default_dqn_config as build
+
+    return build(algo)
+
+
 def grid_params() -> tuple[str, ...]:
     """The TrainConfig fields a list turns into a grid axis."""
     from qlearn.training.config import GRID_PARAMS
@@ -107,7 +121,7 @@ def play(*args, **kwargs):
 # -- the names the CLI checks before JAX starts ---------------------------------------------------
 # The algos, explorations and tie breaks come from the library's own names module; the env ids
 # below are stand-ins, because qlearn.envs.registry imports the (JAX) envs themselves.
-from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, TABULAR_RULES, TIE_BREAKS  # noqa: E402
+from qlearn.agents.algos import ALGOS, CONTINUOUS_ALGOS, DEEP_ALGOS, EXPLORATIONS, TABULAR_RULES, TIE_BREAKS  # noqa: E402,F401
 
 TUNABLE_ALGOS = (*TABULAR_RULES, *DEEP_ALGOS)
 # qlearn.envs.registry: the native ids (gym's algorithmic tasks are qlearn's alone); the older ids are aliases.

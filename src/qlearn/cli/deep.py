@@ -18,6 +18,8 @@ WRAPPERS_PANEL = "Environment wrappers"
 TABULAR_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
 DEEP_DEFAULTS = {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 100_000, "episodes": 100_000}
 Q_NETWORK_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
+CONTINUOUS_DEFAULTS = {"gamma": 0.99, "steps": 100_000, "episodes": 100_000}
+CONTINUOUS_PANEL = "Continuous control (--algo td3 / sac)"
 
 
 def parse_bins(text: Optional[str]) -> list[int] | int | None:
@@ -54,14 +56,22 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
         preset: the --preset name, or None.
     """
     presets = _api.presets()
-    base = _api.q_network_config() if algo == "q-network" else _api.dqn_config_class()()
-    config = dataclasses.replace(config, dqn=dataclasses.replace(base, **options))
-    if preset is None and algo == "dqn" and not options:
+    continuous_fields = {f.name for f in dataclasses.fields(_api.continuous_config_class())}
+    continuous = {k: v for k, v in train_options.items() if k in continuous_fields}
+    train_options = {k: v for k, v in train_options.items() if k not in continuous_fields}
+    if continuous and algo not in _api.CONTINUOUS_ALGOS:
+        named = ", ".join("--" + name.replace("_", "-") for name in continuous)
+        raise QlearnError(f"{named} apply to --algo td3 and --algo sac, not {algo}; drop them or change --algo.")
+    config = dataclasses.replace(config, dqn=dataclasses.replace(_api.default_dqn_config(algo), **options))
+    if continuous:
+        config = dataclasses.replace(config, continuous=_api.continuous_config_class()(**continuous))
+    if preset is None and algo in ("dqn", *_api.CONTINUOUS_ALGOS) and not options:
         preset = presets.DEFAULT_PRESETS.get(_api.ENV_ALIASES.get(config.env, config.env))
     if preset is not None:
         config = presets.apply_preset(config, preset, explicit=set(options) | set(train_options))
         defaults = {}
     else:
-        defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else DEEP_DEFAULTS
+        defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else CONTINUOUS_DEFAULTS if algo in \
+            _api.CONTINUOUS_ALGOS else DEEP_DEFAULTS
     fill = {k: v for k, v in defaults.items() if k not in train_options}
     return dataclasses.replace(config, **fill, **train_options)

@@ -15,8 +15,8 @@ import typer
 
 import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
-from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
-                             wrappers_from_flags)
+from qlearn.cli.deep import (CONTINUOUS_PANEL, DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL,
+                             deep_config, wrappers_from_flags)
 from qlearn.cli.env_args import canonical_env_id, parse_env_args
 from qlearn.cli.job import run_training
 from qlearn.cli.options import ConfigOption, Spelling, config_options, typer_command
@@ -34,11 +34,13 @@ NOT_TRAIN_OPTIONS = {
     "env_kwargs": "given as --env-arg KEY=VALUE (repeatable), typed from the env's own signature",
     "wrappers": "given as --discretize and --discrete-actions",
     "dqn": "each DQNConfig field is an option of its own",
+    "continuous": "each ContinuousConfig field is an option of its own",
     "preset": "--preset names a preset that fills what the other flags leave out",
 }
 # TrainConfig fields only deep agents read: shown in the deep panel, refused without a deep algo.
 DEEP_TRAIN_FIELDS = ("steps", "eval_every", "solve_episodes")
-TRAIN_SPELLINGS = {"algo": Spelling(help="q-learning, sarsa, expected-sarsa, double-q, random, q-network or dqn.")}
+TRAIN_SPELLINGS = {"algo": Spelling(help="q-learning, sarsa, expected-sarsa, double-q, random, q-network, dqn, "
+                                          "or td3 / sac for continuous (Box) actions.")}
 DQN_SPELLINGS = {"prioritized": Spelling(flag="--per/--no-per", help="Prioritized replay (proportional).")}
 
 
@@ -58,7 +60,8 @@ def train_options() -> tuple[list[ConfigOption], list[ConfigOption]]:
     deep_train = config_options(config_class, skip={**skip, **dict.fromkeys(general, "general")},
                                 panel=PANEL, notes=notes)
     dqn = config_options(_api.dqn_config_class(), skip={}, spellings=DQN_SPELLINGS, panel=PANEL)
-    return shared, deep_train + dqn
+    continuous = config_options(_api.continuous_config_class(), skip={}, panel=CONTINUOUS_PANEL)
+    return shared, deep_train + dqn + continuous
 
 
 def _option(name: str, option, annotation) -> inspect.Parameter:

@@ -66,6 +66,9 @@ DEFAULT_SPACES: dict[str, dict[str, list | Range]] = {
     "dqn": {"learning_rate": Range(1e-5, 1e-2, log=True), "gamma": GAMMAS,
             "target_update": [100, 250, 500, 1000, 2000], "exploration_fraction": Range(0.05, 0.5),
             "epsilon_min": Range(0.0, 0.1)},
+    # td3, sac: the numbers their lanes hold (learning rate, Polyak tau, discount), one program.
+    "td3": {"learning_rate": Range(1e-4, 3e-3, log=True), "gamma": GAMMAS, "tau": Range(0.001, 0.05, log=True)},
+    "sac": {"learning_rate": Range(1e-4, 3e-3, log=True), "gamma": GAMMAS, "tau": Range(0.001, 0.05, log=True)},
 }
 
 
