@@ -16,6 +16,7 @@ from typing import Any
 
 from qlearn import book
 from qlearn.agents.algos import TABULAR_RULES
+from qlearn.continuous_presets import CONTINUOUS_PRESETS, DEFAULT_CONTINUOUS_PRESETS
 from qlearn.errors import QlearnError
 
 
@@ -118,6 +119,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
+# TD3's and SAC's presets (a module of their own: qlearn.continuous_presets).
+PRESETS.update(CONTINUOUS_PRESETS)
+
 # The preset `--algo dqn` uses on an env when no DQN option is given.
 DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot"}
 
@@ -154,4 +158,15 @@ def apply_preset(config, name: str, explicit: set[str] = frozenset()):
         return dataclasses.replace(config, **train_fields, preset=name)
     dqn_fields = {k: v for k, v in preset["dqn"].items() if k not in explicit}
     dqn = dataclasses.replace(config.dqn_config(), **dqn_fields)
-    return dataclasses.replace(config, **train_fields, dqn=dqn, preset=name)
+    config = dataclasses.replace(config, **train_fields, dqn=dqn, preset=name)
+    continuous = {k: v for k, v in preset.get("continuous", {}).items() if k not in explicit}
+    if continuous:  # TD3's and SAC's own settings
+        config = dataclasses.replace(config, continuous=dataclasses.replace(config.continuous_config(), **continuous))
+    return config
+
+
+def default_preset(algo: str, env: str) -> str | None:
+    """The preset `qlearn train ENV --algo ALGO` uses when no replay or network option is given."""
+    if algo == "dqn":
+        return DEFAULT_PRESETS.get(env)
+    return DEFAULT_CONTINUOUS_PRESETS.get((algo, env))

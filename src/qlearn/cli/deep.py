@@ -65,10 +65,10 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
     config = dataclasses.replace(config, dqn=dataclasses.replace(_api.default_dqn_config(algo), **options))
     if continuous:
         config = dataclasses.replace(config, continuous=_api.continuous_config_class()(**continuous))
-    if preset is None and algo in ("dqn", *_api.CONTINUOUS_ALGOS) and not options:
-        preset = presets.DEFAULT_PRESETS.get(_api.ENV_ALIASES.get(config.env, config.env))
+    if preset is None and not options:
+        preset = presets.default_preset(algo, _api.ENV_ALIASES.get(config.env, config.env))
     if preset is not None:
-        config = presets.apply_preset(config, preset, explicit=set(options) | set(train_options))
+        config = presets.apply_preset(config, preset, explicit=set(options) | set(train_options) | set(continuous))
         defaults = {}
     else:
         defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else CONTINUOUS_DEFAULTS if algo in \
