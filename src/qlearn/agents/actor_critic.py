@@ -414,6 +414,6 @@ def check_memory(agent: ActorCriticAgent, lanes: int = 1) -> None:
     buffer, weights = lane_bytes(agent)
     lane_text = f"{lanes:,} lanes (seeds x grid points) of " if lanes > 1 else ""
     limits.check_fits((buffer + weights) * lanes,
-                      f"{agent.rule} with {lane_text}a replay buffer of {agent.config.buffer_size:,} transitions "
+                      f"{agent.rule.upper()} with {lane_text}a replay buffer of {agent.config.buffer_size:,} transitions "
                       f"({limits.format_bytes(buffer)}) and networks of {limits.format_bytes(weights)}",
                       "give a smaller --buffer-size or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else ""))
