@@ -73,6 +73,7 @@ nav:
       - "7 · Bandits: which ad to show": tutorials/bandits.md
       - "8 · More environments, A/B versus bandit": tutorials/more-envs.md
       - "8 · Your own environment": tutorials/own-env.md
+      - "8 · Continuous control: TD3 and SAC": tutorials/continuous-control.md
       - "Reproduce the book's numbers": tutorials/reproduce.md
   - How-to guides:
       - how-to/index.md
@@ -93,6 +94,8 @@ nav:
       - Caches, memory limits, damaged files: explanations/caches-and-limits.md
       - Exact optimum, best within the limit: explanations/optimum.md
       - The run folder: explanations/run-folder.md
+      - "TD3: a learned maximiser": explanations/td3.md
+      - "SAC: the squashed Gaussian": explanations/sac.md
   - Reference:
       - reference/index.md
       - CLI: reference/cli.md
