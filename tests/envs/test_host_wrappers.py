@@ -53,7 +53,7 @@ class Plane(gymnasium.Env):
 
 
 def test_a_two_dimensional_box_action_is_refused_in_one_sentence():
-    with pytest.raises(QlearnError, match=r"2-dimensional continuous action space .* --algo td3 or --algo sac .* "
+    with pytest.raises(QlearnError, match=r"2-dimensional continuous action space .* --algo td3 or --algo sac.*"
                                           r"--discrete-actions bins only") as refusal:
         discrete_actions(make(Plane()), n=5)
     assert "\n" not in str(refusal.value)

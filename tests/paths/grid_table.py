@@ -58,7 +58,7 @@ FAMILIES = {
 
 # What a refusal's one sentence must say, by reason.
 NEEDS_BINNED_ACTIONS = r"continuous action space .* --discrete-actions N"
-CANNOT_BIN_ACTIONS = r"2-dimensional continuous action space .* --algo td3 or --algo sac .* --discrete-actions bins only"
+CANNOT_BIN_ACTIONS = r"2-dimensional continuous action space .* --algo td3 or --algo sac.*--discrete-actions bins only"
 NEEDS_BOX_ACTIONS = r"has discrete actions and (td3|sac) acts in a continuous \(Box\) action space; use --algo dqn"
 NEEDS_TABLE = r"continuous observation space .* needs a Q-table .* --discretize"
 NO_HOST_RESUME = r"through Gymnasium, whose env state qlearn cannot checkpoint; only runs on native envs resume"
