@@ -2,7 +2,7 @@
 config validation read them)."""
 
 TABULAR_RULES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
-DEEP_ALGOS = ("q-network", "dqn")
+DEEP_ALGOS = ("q-network", "dqn", "pqn")
 ALGOS = (*TABULAR_RULES, "random", *DEEP_ALGOS)
 EXPLORATIONS = ("epsilon-greedy", "boltzmann", "greedy")
 TIE_BREAKS = ("random", "first")

@@ -38,14 +38,20 @@ from flax import struct
 
 import qlearn.exploration as exploration
 import qlearn.agents.replay as replay_lib
+import qlearn.agents.distributional as distributional
 import qlearn.agents.td as td
 from qlearn.agents.base import Transition
 from qlearn.agents.memory import check_dqn_memory
-from qlearn.agents.networks import build_network, encode_observations
+from qlearn.agents.networks import config_network, encode_observations
 from qlearn.agents.dqn_config import (  # noqa: F401 (re-exported: their home before the jax-free module)
     LOSSES, NUMERIC_FIELDS, OPTIMIZERS, DQNConfig, point_config, q_network_config, structural_grid, validate_dqn)
 from qlearn.errors import QlearnError
 from qlearn.schedules import Schedule, as_schedule
+
+
+def network_config_kind(network) -> str | None:
+    """"c51" or "qr" for a built-in distributional network, else None."""
+    return getattr(network, "kind", None) if hasattr(network, "distribution") else None
 
 
 @struct.dataclass
@@ -155,8 +161,10 @@ class DQNAgent:
             raise QlearnError(f"{self.spec.id} has a continuous action space; a DQN picks one of finitely many "
                               "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
         if self.network is None:
-            c = self.config
-            object.__setattr__(self, "network", build_network(self.spec.n_actions, c.hidden, c.dueling, c.linear))
+            object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions))
+        if c.distributional is not None and network_config_kind(self.network) != c.distributional:
+            raise QlearnError(f"--distributional {c.distributional} needs qlearn's distributional network; a network "
+                              "of your own gives Q-values only, so leave network= out.")
         check_dqn_memory(self.config, self.spec, self.network)  # one lane; the training code checks all
 
     # -- the protocol the training loop and evaluation use ---------------------------------------
@@ -294,6 +302,8 @@ class DQNAgent:
                                      state.target_params, state.params)
 
         def loss_fn(params):
+            if self.config.distributional is not None:
+                return self._distributional_loss(params, target_params, batch, weights)
             q = self.q_values(params, batch.obs)
             q_next_target = self.q_values(target_params, batch.next_obs)
             q_next_online = self.q_values(params, batch.next_obs) if self.config.double else None
@@ -302,18 +312,45 @@ class DQNAgent:
             return td.td_loss(q, batch.action, target, weights, self.config.loss)
 
         (loss, td_error), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        updates, opt_state = self.optimizer().update(grads, state.opt_state, state.params)
-        # Only what a gradient step changes is selected on `ready`, not the whole state, whose
-        # replay buffer would otherwise be copied at every step.
         ready = self.ready(state, active)
-        learned = {"params": optax.apply_updates(state.params, updates), "opt_state": opt_state,
-                   "updates": state.updates + 1, "loss": loss}
-        current = {name: getattr(state, name) for name in learned}
-        selected = jax.tree.map(lambda new, old: jnp.where(ready, new, old), learned, current)
+        selected = self.gradient_step(state, grads, loss, ready)
         if self.config.prioritized:
             selected["buffer"] = replay_lib.replay_update_priorities(
                 state.buffer, index, td_error, self.config.per_alpha, ready=ready)
         return state.replace(**selected)
+
+    def gradient_step(self, state: DQNState, grads, loss, ready) -> dict[str, Any]:
+        """The fields one optimiser step on `grads` changes, where `ready`, else as they were.
+
+        Only what a gradient step changes is selected on `ready`, not the whole state, whose
+        replay buffer would otherwise be copied at every step.
+        """
+        updates, opt_state = self.optimizer().update(grads, state.opt_state, state.params)
+        learned = {"params": optax.apply_updates(state.params, updates), "opt_state": opt_state,
+                   "updates": state.updates + 1, "loss": loss}
+        current = {name: getattr(state, name) for name in learned}
+        return jax.tree.map(lambda new, old: jnp.where(ready, new, old), learned, current)
+
+    def distribution(self, params, obs: jax.Array) -> jax.Array:
+        """[B, A, atoms] a distributional network's head: C51's logits or QR-DQN's quantiles."""
+        return self.network.apply(params, self._encode(obs), method="distribution")
+
+    def _distributional_loss(self, params, target_params, batch, weights):
+        """(loss, priority signal [B]) of C51 or QR-DQN on a batch (`qlearn.agents.distributional`);
+        C51's signal is the cross-entropy (Rainbow's priority), QR's the error of the means."""
+        head_next = self.distribution(target_params, batch.next_obs)
+        if self.config.double:  # Rainbow: the online network's means pick a', the target's values it
+            values_next = self.q_values(params, batch.next_obs)
+        else:
+            values_next = self.network.apply(target_params, self._encode(batch.next_obs))
+        next_head = distributional.greedy_next(values_next, head_next)
+        head = self.distribution(params, batch.obs)
+        if self.config.distributional == "qr":
+            target = batch.reward[:, None] + batch.discount[:, None] * next_head
+            return distributional.quantile_huber_loss(head, batch.action, target, weights)
+        target = distributional.c51_projection(batch.reward, batch.discount, jax.nn.softmax(next_head, axis=-1),
+                                               self.network.support)
+        return distributional.c51_loss(head, batch.action, target, weights)
 
     def update_target(self, state: DQNState) -> DQNState:
         """Move the target network toward the online one once `target_update` env steps passed

@@ -13,6 +13,15 @@ from typing import Any
 from qlearn.errors import QlearnError
 
 LOSSES = ("huber", "mse", "sum-squares")
+# Distributional DQNs: C51's categorical distribution on fixed atoms, QR-DQN's quantiles.
+DISTRIBUTIONAL = ("c51", "qr")
+# What QR-DQN (Dabney et al. 2018) does not define, each with its one sentence; C51 composes with
+# double, dueling, n-step and PER as Rainbow (Hessel et al. 2018) defines them.
+NOT_FOR_QR = {
+    "double": "QR-DQN defines no double target",
+    "dueling": "QR-DQN defines no dueling head",
+    "prioritized": "QR-DQN defines no replay priority",
+}
 OPTIMIZERS = ("adam", "sgd")
 # The DQNConfig fields a grid sweeps as array axes: the learning rate, tau, target_update and
 # n_step live in each lane's state (`qlearn.agents.dqn.DQNNumbers`), exploration_fraction in its
@@ -61,6 +70,12 @@ class DQNConfig:
         terminal_reward: the reward the agent learns from on a step that terminates (the env's
             own reward still counts in the episode's return); None: the env's. The book's chapter
             6 learns -1 where the pole falls (`reward = reward if not done else -reward`).
+        distributional: None (expected values), "c51" (a categorical distribution on `atoms`
+            fixed atoms in [v_min, v_max], cross-entropy to the projected Bellman target) or "qr"
+            (QR-DQN: `atoms` quantiles, the quantile Huber loss with kappa 1).
+        atoms: C51's atoms, or QR-DQN's quantiles (>= 2).
+        v_min: the lowest of C51's atoms (the smallest return it can represent).
+        v_max: the highest of C51's atoms.
     """
 
     hidden: tuple[int, ...] = (64, 64)
@@ -87,6 +102,18 @@ class DQNConfig:
     exploration_fraction: float = 0.1
     target_scale: float = 1.0
     terminal_reward: float | None = None
+    distributional: str | None = None
+    atoms: int = 51
+    v_min: float = -10.0
+    v_max: float = 10.0
+
+    def kept_transitions(self) -> int:
+        """Transitions a lane keeps between learning rounds: the replay buffer's (0 without one)."""
+        return self.buffer_size if self.replay else 0
+
+    def learning_batch(self) -> int:
+        """Transitions through the network in one gradient step."""
+        return self.batch_size if self.replay else self.num_envs
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -95,7 +122,7 @@ class DQNConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "DQNConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
+        known = {f.name for f in dataclasses.fields(cls) if f.init}
         data = {k: v for k, v in data.items() if k in known}
         if "hidden" in data:
             data["hidden"] = tuple(data["hidden"])
@@ -137,6 +164,7 @@ def validate_dqn(config: DQNConfig) -> None:
         raise QlearnError(f"exploration_fraction must be in [0, 1], got {config.exploration_fraction!r}.")
     if not 0.0 <= config.per_alpha <= 1.0 or not 0.0 <= config.per_beta <= 1.0:
         raise QlearnError(f"per_alpha and per_beta must be in [0, 1], got {config.per_alpha!r} and {config.per_beta!r}.")
+    validate_distributional(config)
     if config.replay:
         rows = config.buffer_size // config.num_envs
         if config.batch_size > config.buffer_size:
@@ -150,6 +178,39 @@ def validate_dqn(config: DQNConfig) -> None:
             raise QlearnError("prioritized replay needs a replay buffer; drop --no-replay or --per.")
         if config.n_step > 1:
             raise QlearnError(f"{config.n_step}-step returns need a replay buffer; drop --no-replay or use --n-step 1.")
+
+
+def validate_distributional(config: DQNConfig) -> None:
+    """Refuse distributional settings the papers do not define, one sentence each."""
+    kind = config.distributional
+    if kind is None:
+        return
+    if kind not in DISTRIBUTIONAL:
+        raise QlearnError(f"Unknown distributional {kind!r}; choose c51 or qr (or leave it out for expected values).")
+    if isinstance(config.atoms, bool) or not isinstance(config.atoms, int) or config.atoms < 2:
+        raise QlearnError(f"atoms must be a whole number >= 2, got {config.atoms!r}; C51 uses 51, QR-DQN 200.")
+    if kind == "c51" and not config.v_min < config.v_max:
+        raise QlearnError(f"v_min {config.v_min!r} must be below v_max {config.v_max!r}: C51's atoms span [v_min, v_max].")
+    if config.loss != "huber":
+        raise QlearnError(distributional_loss_refusal(kind))
+    if config.linear:
+        raise QlearnError(f"--linear does not apply to --distributional {kind}, which learns by {_learns_by(kind)} "
+                          "through an MLP's distributional head; drop one.")
+    if config.target_scale != 1.0:
+        raise QlearnError(f"--target-scale does not apply to --distributional {kind}; drop it.")
+    for name, why in (NOT_FOR_QR.items() if kind == "qr" else ()):
+        if getattr(config, name):
+            raise QlearnError(f"--{'per' if name == 'prioritized' else name} does not compose with --distributional qr: "
+                              f"{why}; drop it, or use --distributional c51 (Rainbow defines it).")
+
+
+def distributional_loss_refusal(kind: str) -> str:
+    """The sentence for a --loss given to a distributional DQN, which has a loss of its own."""
+    return f"--loss does not apply to --distributional {kind}, which learns by {_learns_by(kind)}; drop --loss."
+
+
+def _learns_by(kind: str) -> str:
+    return "the cross-entropy to the projected target" if kind == "c51" else "the quantile Huber loss (kappa 1)"
 
 
 # -- grids over a DQNConfig ----------------------------------------------------------------------

@@ -24,14 +24,16 @@ def network_parameters(network, n_inputs: int) -> float | None:
     described = network_config(network)
     if described is None:
         return None
-    n_actions = described["n_actions"]
+    # A distributional head has one output per (action, atom).
+    n_actions = described["n_actions"] * described.get("atoms", 1)
     if described["kind"] == "linear":
         return float(n_inputs) * n_actions
     hidden = [int(units) for units in described["hidden"]]
     body = limits.dense_parameters([n_inputs, *hidden])
     last = hidden[-1] if hidden else n_inputs
     if described["dueling"]:
-        return body + limits.dense_parameters([last, 1]) + limits.dense_parameters([last, n_actions])
+        value = described.get("atoms", 1)
+        return body + limits.dense_parameters([last, value]) + limits.dense_parameters([last, n_actions])
     return body + limits.dense_parameters([last, n_actions])
 
 
@@ -45,7 +47,7 @@ def activation_bytes(config, network) -> float:
     (online, target, double DQN's online on next states), kept for the backward pass."""
     described = network_config(network)
     widths = sum(described.get("hidden", ())) if described else 0
-    batch = config.batch_size if config.replay else config.num_envs
+    batch = config.learning_batch()
     return float(batch) * widths * limits.FLOAT32 * 3 * 2
 
 
@@ -53,7 +55,7 @@ def dqn_lane_bytes(config, spec, network) -> tuple[float, float]:
     """(replay buffer bytes, network bytes) of one lane."""
     n_inputs = network_inputs(spec)
     obs_size = math.prod(spec.obs_shape) if spec.obs_shape else 1
-    buffer = limits.replay_buffer_bytes(config.buffer_size, obs_size) if config.replay else 0.0
+    buffer = limits.replay_buffer_bytes(config.kept_transitions(), obs_size) if config.kept_transitions() else 0.0
     parameters = network_parameters(network, n_inputs) or 0.0
     weights = limits.network_bytes(parameters, copies=network_copies(config)) + activation_bytes(config, network)
     return buffer, weights
@@ -66,8 +68,11 @@ def check_dqn_memory(config, spec, network, lanes: int = 1) -> None:
     parts = []
     if config.replay:
         parts.append(f"a replay buffer of {config.buffer_size:,} transitions ({limits.format_bytes(buffer)})")
+    elif config.kept_transitions():
+        parts.append(f"a rollout of {config.kept_transitions():,} transitions ({limits.format_bytes(buffer)})")
     if parameters is not None:
         parts.append(f"a network of {parameters:,.0f} parameters ({limits.format_bytes(weights)} with its copies)")
     lane_text = f"{lanes:,} lanes (seeds x grid points) of " if lanes > 1 else ""
-    hint = "give a smaller --buffer-size or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else "")
+    hint = ("give a smaller --buffer-size" if config.replay else "give fewer --num-envs or --train-frequency")
+    hint += " or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else "")
     limits.check_fits((buffer + weights) * lanes, f"a DQN with {lane_text}{' and '.join(parts) or 'its state'}", hint)

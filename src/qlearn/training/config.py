@@ -16,6 +16,7 @@ import numpy as np
 
 from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
+from qlearn.agents.pqn_config import PQNConfig
 from qlearn.errors import QlearnError
 
 # Steps per block of pre-drawn uniforms. Small enough that a block's noise and episode rows for
@@ -113,7 +114,7 @@ class TrainConfig:
         """The deep agent's config: `dqn`, or the algo's default (chapter 5's Q-network, a DQN)."""
         if self.dqn is not None:
             return self.dqn
-        return q_network_config() if self.algo == "q-network" else DQNConfig()
+        return default_deep_config(self.algo)
 
     def hyperparameters(self) -> dict[str, Any]:
         """The values a grid point holds, as this config gives them (numbers or lists): GRID_PARAMS,
@@ -158,7 +159,7 @@ class TrainConfig:
             if isinstance(data.get(name), dict):
                 data[name] = schedule_from_dict(data[name])
         if isinstance(data.get("dqn"), dict):
-            data["dqn"] = DQNConfig.from_dict(data["dqn"])
+            data["dqn"] = deep_config_class(data.get("algo", "")).from_dict(data["dqn"])
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in known})
 
@@ -166,12 +167,23 @@ class TrainConfig:
 def dqn_config_from_mapping(fields: dict[str, Any], algo: str) -> DQNConfig:
     """The algo's default DQNConfig (chapter 5's Q-network for "q-network") with `fields` replaced;
     a name that is not a DQNConfig field is refused in one sentence listing the valid ones."""
-    valid = [f.name for f in dataclasses.fields(DQNConfig)]
+    cls = deep_config_class(algo)
+    valid = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(str(name) for name in fields if name not in valid)
     if unknown:
-        raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the DQNConfig fields are {', '.join(valid)}.")
-    base = q_network_config() if algo == "q-network" else DQNConfig()
-    return dataclasses.replace(base, **fields)
+        raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the {cls.__name__} fields are "
+                          f"{', '.join(valid)}.")
+    return dataclasses.replace(default_deep_config(algo), **fields)
+
+
+def deep_config_class(algo: str) -> type[DQNConfig]:
+    """The config class of a deep algo's `dqn` field: PQNConfig for pqn, else DQNConfig."""
+    return PQNConfig if algo == "pqn" else DQNConfig
+
+
+def default_deep_config(algo: str) -> DQNConfig:
+    """A deep algo's default config: chapter 5's Q-network, PQN's, or a DQN's."""
+    return q_network_config() if algo == "q-network" else deep_config_class(algo)()
 
 
 def is_schedule(value) -> bool:

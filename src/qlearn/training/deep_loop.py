@@ -23,6 +23,7 @@ import numpy as np
 from qlearn.agents.base import Transition
 import qlearn.agents.dqn as dqn_lib
 from qlearn.agents.dqn import DQNAgent
+from qlearn.agents.pqn import PQNAgent
 from qlearn.envs.core import NO_TIME_LIMIT
 from qlearn.training.config import BLOCK_STEPS
 from qlearn.training.lanes import Lane, episode_bookkeeping, record_block
@@ -172,10 +173,11 @@ def program_options(config, points: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def build_agent(config, point: dict[str, Any], epsilon, spec=None, network=None, n_step_window=None) -> DQNAgent:
-    """The deep agent of one grid point: its numeric `dqn` fields as the point gives them
+    """The deep agent of one grid point (a `PQNAgent` for pqn): its numeric `dqn` fields as the point gives them
     (`network`: a user's own Flax module or `KerasQNetwork` instead of the built-in one;
     `n_step_window`: see `program_options`)."""
-    return DQNAgent(config=dqn_lib.point_config(config.dqn_config(), point), spec=spec, gamma=point["gamma"],
+    agent_class = PQNAgent if config.algo == "pqn" else DQNAgent
+    return agent_class(config=dqn_lib.point_config(config.dqn_config(), point), spec=spec, gamma=point["gamma"],
                     epsilon=epsilon, steps=config.steps, network=network, tie_break=config.tie_break,
                     rule=config.algo, n_step_window=n_step_window)
 
