@@ -118,8 +118,46 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
+# -- PQN and distributional DQNs (issue 21) --------------------------------------------------------
+# PQN starts from purejaxql's CartPole settings (config/alg/pqn_cartpole.yaml: 32 envs x 64 steps,
+# 4 epochs of 16 minibatches, LayerNorm MLP, reward x0.1, gamma 0.99, lambda 0.95, RAdam 1e-4
+# decayed to 0 over 500k steps, epsilon 1 -> 0.2 over 20%) and differs where a 2-core CPU and an
+# early stop at "solved" favour a smaller, faster learner: 128-128 units instead of 256-256,
+# Adam 1e-3 without decay (qlearn's optimisers), epsilon 1 -> 0.05 over 10% of 200k steps, lambda
+# 0.9. Measured on this 2-core CPU (6 lanes, lambda 0.65/0.9, Adam 3e-4/1e-3/3e-3): all solved
+# within 200k steps; lambda 0.9 with 1e-3 solved at 33k-98k.
+_PQN_TRAIN = {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 200_000, "episodes": 200_000,
+              "eval_every": 16_384}
+_PQN = {"hidden": (128, 128), "learning_rate": 1e-3, "num_envs": 32, "train_frequency": 64, "epochs": 4,
+        "minibatches": 16, "td_lambda": 0.9, "reward_scale": 0.1, "exploration_fraction": 0.1}
+PQN_PRESETS: dict[str, dict[str, Any]] = {
+    "pqn-cartpole": {"algos": ("pqn",), "train": _PQN_TRAIN, "dqn": _PQN},
+    "pqn-acrobot": {"algos": ("pqn",), "train": {**_PQN_TRAIN, "steps": 300_000, "episodes": 300_000},
+                    "dqn": _PQN},
+    "pqn-mountaincar": {"algos": ("pqn",), "train": {**_PQN_TRAIN, "gamma": 0.99, "steps": 500_000,
+                                                      "episodes": 500_000, "eval_every": 32_768},
+                        "dqn": {**_PQN, "td_lambda": 0.95, "exploration_fraction": 0.3}},
+    # The DQN preset's budget, network, double targets and 3-step returns, with C51's head: 51
+    # atoms on [0, 100] (CartPole's discounted returns at gamma 0.99 stay below 1 / (1 - gamma)).
+    "c51-cartpole": {"algos": ("dqn",), "train": PRESETS["cartpole"]["train"],
+                     "dqn": {**PRESETS["cartpole"]["dqn"], "distributional": "c51", "atoms": 51, "v_min": 0.0,
+                             "v_max": 100.0}},
+    # ... and QR-DQN's 50 quantiles, without double targets (QR-DQN defines none).
+    "qr-cartpole": {"algos": ("dqn",), "train": PRESETS["cartpole"]["train"],
+                    "dqn": {**PRESETS["cartpole"]["dqn"], "double": False, "distributional": "qr", "atoms": 50}},
+}
+PRESETS.update(PQN_PRESETS)
+
 # The preset `--algo dqn` uses on an env when no DQN option is given.
 DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot"}
+# ... and `--algo pqn`.
+DEFAULT_PQN_PRESETS = {"CartPole-v1": "pqn-cartpole", "MountainCar-v0": "pqn-mountaincar",
+                       "Acrobot-v1": "pqn-acrobot"}
+
+
+def default_preset(algo: str, env: str) -> str | None:
+    """The preset `algo` trains `env` with when no deep option is given (None: the defaults)."""
+    return (DEFAULT_PQN_PRESETS if algo == "pqn" else DEFAULT_PRESETS).get(env)
 
 
 def preset_names() -> tuple[str, ...]:

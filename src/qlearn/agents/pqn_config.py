@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from qlearn.agents.dqn_config import DQNConfig
+from qlearn.agents.dqn_config import DQNConfig, distributional_loss_refusal
 from qlearn.errors import QlearnError
 
 # The DQNConfig fields PQN has no use for, each with why (the one sentence a setting of it gets).
@@ -121,8 +121,18 @@ def refusal(name: str, why: str) -> str:
     return f"--{name.replace('_', '-')} does not apply to --algo pqn: {why}; drop it, or use --algo dqn."
 
 
-def refuse_given(given) -> None:
-    """Refuse, in one sentence, a DQN option the user gave (even at its default) that pqn does not use."""
+def check_given(algo: str, given) -> None:
+    """Refuse, in one sentence, a deep option the user gave (even at its default) that `algo` has
+    no use for: PQN's own options without pqn, the DQN options pqn does not use, and --loss with
+    a distributional DQN (which has a loss of its own)."""
+    dqn_names = {f.name for f in dataclasses.fields(DQNConfig)}
     for name in given:
-        if name in NOT_FOR_PQN:
+        if algo == "pqn" and name in NOT_FOR_PQN:
             raise QlearnError(refusal(name, NOT_FOR_PQN[name]))
+    pqn_only = sorted(name for name in given if name not in dqn_names)
+    if algo != "pqn" and pqn_only:
+        flags = ", ".join("--" + name.replace("_", "-") for name in pqn_only)
+        raise QlearnError(f"{flags} apply to --algo pqn only; add --algo pqn, or drop them.")
+    kind = given.get("distributional")
+    if kind is not None and "loss" in given:
+        raise QlearnError(distributional_loss_refusal(kind))

@@ -12,6 +12,8 @@ and run-record modules import no JAX.
 
 from __future__ import annotations
 
+import dataclasses
+
 import difflib
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,25 @@ def dqn_config_class():
     from qlearn.agents.dqn_config import DQNConfig
 
     return DQNConfig
+
+
+def pqn_config_class():
+    """`PQNConfig` (jax-free)."""
+    from qlearn.agents.pqn_config import PQNConfig
+
+    return PQNConfig
+
+
+def deep_field_names() -> set[str]:
+    """The names of every deep agent's config fields (DQNConfig's and PQN's own)."""
+    return {f.name for cls in (dqn_config_class(), pqn_config_class()) for f in dataclasses.fields(cls)}
+
+
+def check_deep_options(algo: str, given: dict) -> None:
+    """Refuse deep options the algo has no use for (`qlearn.agents.pqn_config.check_given`)."""
+    from qlearn.agents.pqn_config import check_given
+
+    check_given(algo, given)
 
 
 def grid_params() -> tuple[str, ...]:

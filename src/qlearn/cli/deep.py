@@ -12,7 +12,8 @@ from typing import Any, Optional
 import qlearn.cli._api as _api
 from qlearn.errors import QlearnError
 
-PANEL = "Deep Q-learning (--algo q-network / dqn)"
+PANEL = "Deep Q-learning (--algo q-network / dqn / pqn)"
+PQN_PANEL = "PQN (--algo pqn)"
 WRAPPERS_PANEL = "Environment wrappers"
 # Defaults when neither the user nor a preset sets them.
 TABULAR_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
@@ -54,10 +55,11 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
         preset: the --preset name, or None.
     """
     presets = _api.presets()
-    base = _api.q_network_config() if algo == "q-network" else _api.dqn_config_class()()
+    _api.check_deep_options(algo, options)
+    base = {"q-network": _api.q_network_config, "pqn": _api.pqn_config_class}.get(algo, _api.dqn_config_class)()
     config = dataclasses.replace(config, dqn=dataclasses.replace(base, **options))
-    if preset is None and algo == "dqn" and not options:
-        preset = presets.DEFAULT_PRESETS.get(_api.ENV_ALIASES.get(config.env, config.env))
+    if preset is None and algo in ("dqn", "pqn") and not options:
+        preset = presets.default_preset(algo, _api.ENV_ALIASES.get(config.env, config.env))
     if preset is not None:
         config = presets.apply_preset(config, preset, explicit=set(options) | set(train_options))
         defaults = {}
@@ -65,3 +67,4 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
         defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else DEEP_DEFAULTS
     fill = {k: v for k, v in defaults.items() if k not in train_options}
     return dataclasses.replace(config, **fill, **train_options)
+

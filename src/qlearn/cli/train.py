@@ -15,7 +15,7 @@ import typer
 
 import qlearn.cli._api as _api
 from qlearn.cli.common import JSON_HELP, console, emit_json, friendly
-from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
+from qlearn.cli.deep import (DEEP_DEFAULTS, PANEL, PQN_PANEL, TABULAR_DEFAULTS, WRAPPERS_PANEL, deep_config,
                              wrappers_from_flags)
 from qlearn.cli.env_args import canonical_env_id, parse_env_args
 from qlearn.cli.job import run_training
@@ -38,7 +38,7 @@ NOT_TRAIN_OPTIONS = {
 }
 # TrainConfig fields only deep agents read: shown in the deep panel, refused without a deep algo.
 DEEP_TRAIN_FIELDS = ("steps", "eval_every", "solve_episodes")
-TRAIN_SPELLINGS = {"algo": Spelling(help="q-learning, sarsa, expected-sarsa, double-q, random, q-network or dqn.")}
+TRAIN_SPELLINGS = {"algo": Spelling(help="q-learning, sarsa, expected-sarsa, double-q, random, q-network, dqn or pqn.")}
 DQN_SPELLINGS = {"prioritized": Spelling(flag="--per/--no-per", help="Prioritized replay (proportional).")}
 
 
@@ -58,7 +58,9 @@ def train_options() -> tuple[list[ConfigOption], list[ConfigOption]]:
     deep_train = config_options(config_class, skip={**skip, **dict.fromkeys(general, "general")},
                                 panel=PANEL, notes=notes)
     dqn = config_options(_api.dqn_config_class(), skip={}, spellings=DQN_SPELLINGS, panel=PANEL)
-    return shared, deep_train + dqn
+    dqn_names = {f.name for f in dataclasses.fields(_api.dqn_config_class())}
+    pqn = config_options(_api.pqn_config_class(), skip=dict.fromkeys(dqn_names, "a DQN option"), panel=PQN_PANEL)
+    return shared, deep_train + dqn + pqn
 
 
 def _option(name: str, option, annotation) -> inspect.Parameter:
@@ -149,7 +151,7 @@ def config_from_flags(env: str, shared: list[ConfigOption], deep: list[ConfigOpt
         if values["preset"] is None:
             return config
         return _api.presets().apply_preset(config, values["preset"], explicit=set(given))
-    dqn_fields = {f.name for f in dataclasses.fields(_api.dqn_config_class())}
+    dqn_fields = _api.deep_field_names()
     train_given = {**given, **{k: v for k, v in given_deep.items() if k not in dqn_fields}}
     dqn_given = {k: v for k, v in given_deep.items() if k in dqn_fields}
     return deep_config(config, algo, dqn_given, train_given, values["preset"])

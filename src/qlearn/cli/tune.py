@@ -63,7 +63,7 @@ def deep_settings(env: str, algo: str, given: dict[str, Any], given_deep: dict[s
                   searched: set[str]) -> dict[str, Any]:
     """The fixed settings of a deep agent's tuning: `train`'s preset and deep defaults under the
     flags given, tune's seeds and evaluation episodes, less what the grid searches."""
-    dqn_fields = {f.name for f in dataclasses.fields(_api.dqn_config_class())}
+    dqn_fields = _api.deep_field_names()
     train_given = {**{k: v for k, v in TUNE_DEFAULTS.items() if k != "episodes"}, **given,
                    **{k: v for k, v in given_deep.items() if k not in dqn_fields}}
     dqn_given = {k: v for k, v in given_deep.items() if k in dqn_fields}

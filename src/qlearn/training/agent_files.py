@@ -113,8 +113,12 @@ def saved_network(path: Path, spec=None):
     if spec is not None and described["n_actions"] != spec.n_actions:
         raise QlearnError(f"The network description {info_path} has {described['n_actions']:,} actions, but the run's "
                           f"env {spec.id} has {spec.n_actions}; the run folder is damaged.")
+    distributional = None
+    if described["kind"] in ("c51", "qr"):
+        distributional = {name: described[name] for name in ("kind", "atoms", "v_min", "v_max")}
     return build_network(described["n_actions"], tuple(described.get("hidden", ())), described.get("dueling", False),
-                         linear=described["kind"] == "linear")
+                         linear=described["kind"] == "linear", layer_norm=described.get("layer_norm", False),
+                         distributional=distributional)
 
 
 def _is_network_description(described) -> bool:
@@ -125,9 +129,14 @@ def _is_network_description(described) -> bool:
 
     hidden = described.get("hidden", []) if isinstance(described, dict) else None
     layers = isinstance(hidden, list) and all(count(units) for units in hidden)
-    return (isinstance(described, dict) and described.get("kind") in ("linear", "mlp") and count(described.get("n_actions"))
-            and layers and (described["kind"] == "linear" or len(hidden) >= 1)
-            and isinstance(described.get("dueling", False), bool))
+    if not isinstance(described, dict):
+        return False
+    number = lambda value: isinstance(value, (int, float)) and not isinstance(value, bool)  # noqa: E731
+    head = described.get("kind") in ("linear", "mlp") or (
+        described.get("kind") in ("c51", "qr") and count(described.get("atoms")) and described["atoms"] >= 2
+        and number(described.get("v_min")) and number(described.get("v_max")))
+    return (head and count(described.get("n_actions")) and layers and (described["kind"] == "linear" or len(hidden) >= 1)
+            and isinstance(described.get("dueling", False), bool) and isinstance(described.get("layer_norm", False), bool))
 
 
 def read_params(path: Path, template):
