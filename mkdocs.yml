@@ -93,6 +93,8 @@ nav:
       - Caches, memory limits, damaged files: explanations/caches-and-limits.md
       - Exact optimum, best within the limit: explanations/optimum.md
       - The run folder: explanations/run-folder.md
+      - "PQN: no replay, no target network": explanations/pqn.md
+      - "Distributional DQN: C51 and QR-DQN": explanations/distributional.md
   - Reference:
       - reference/index.md
       - CLI: reference/cli.md

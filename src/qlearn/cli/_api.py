@@ -44,6 +44,13 @@ def pqn_config_class():
     return PQNConfig
 
 
+def deep_config_class(algo: str):
+    """The config class of a deep algo's `dqn` field (jax-free): PQNConfig for pqn, else DQNConfig."""
+    from qlearn.training.config import deep_config_class as config_class
+
+    return config_class(algo)
+
+
 def deep_field_names() -> set[str]:
     """The names of every deep agent's config fields (DQNConfig's and PQN's own)."""
     return {f.name for cls in (dqn_config_class(), pqn_config_class()) for f in dataclasses.fields(cls)}

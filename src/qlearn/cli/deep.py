@@ -56,7 +56,7 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
     """
     presets = _api.presets()
     _api.check_deep_options(algo, options)
-    base = {"q-network": _api.q_network_config, "pqn": _api.pqn_config_class}.get(algo, _api.dqn_config_class)()
+    base = _api.q_network_config() if algo == "q-network" else _api.deep_config_class(algo)()
     config = dataclasses.replace(config, dqn=dataclasses.replace(base, **options))
     if preset is None and algo in ("dqn", "pqn") and not options:
         preset = presets.default_preset(algo, _api.ENV_ALIASES.get(config.env, config.env))
