@@ -98,3 +98,32 @@ def test_a_q_network_on_taxi_interrupted_by_ctrl_c_resumes_to_the_uninterrupted_
     finish(child, status=130)
     finish(qlearn("Taxi-v4", "--resume", str(folder)))
     assert_same_run(folder, whole)
+
+
+# PQN and the distributional DQNs (issue 21): a run killed after its first checkpoint resumes to
+# the uninterrupted run's bytes. Tiny budgets: each run is a few rounds of 8 envs x 16 steps.
+ISSUE_21 = {
+    "pqn": ["CartPole-v1", "--algo", "pqn", "--seeds", "2", "--steps", "2048", "--eval-every", "512",
+            "--num-envs", "8", "--train-frequency", "16", "--minibatches", "4", "--epochs", "2",
+            "--solve-episodes", "3", "--eval-episodes", "3"],
+    "c51": [*DQN, "--distributional", "c51", "--atoms", "11", "--v-min", "0", "--v-max", "100", "--double",
+            "--n-step", "3", "--per"],
+    "qr": [*DQN, "--distributional", "qr", "--atoms", "8", "--n-step", "2"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(ISSUE_21))
+def test_pqn_c51_and_qr_killed_after_a_checkpoint_resume_to_the_uninterrupted_run(name, tmp_path):
+    args = ISSUE_21[name]
+    whole = tmp_path / "whole"
+    finish(qlearn(*args, "--out", str(whole)))
+    folder = tmp_path / "killed"
+    child = qlearn(*args, "--out", str(folder))
+    wait_for_checkpoint(folder, child)
+    while not (folder / "run.json").exists():  # the checkpoint is written first, then run.json
+        time.sleep(0.01)
+    child.kill()
+    child.communicate(timeout=60)
+    finish(qlearn("CartPole-v1", "--resume", str(folder)))
+    assert_same_run(folder, whole)

@@ -15,6 +15,14 @@ import jax.numpy as jnp
 from qlearn.agents.td import huber
 
 
+def expected_values(head, kind: str, support=None):
+    """[..., A] the means of a distributional head [..., A, N]: sum_i softmax(logits)_i z_i (C51,
+    on `support` z), or the quantiles' mean (QR)."""
+    if kind == "qr":
+        return head.mean(axis=-1)
+    return jnp.sum(jax.nn.softmax(head, axis=-1) * support, axis=-1)
+
+
 def greedy_next(values_next, head_next):
     """[B, N] the next state's distribution under a* = argmax_a of `values_next` [B, A] (the
     target network's means, or the online network's for double targets as Rainbow does);

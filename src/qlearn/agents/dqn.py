@@ -49,7 +49,7 @@ from qlearn.errors import QlearnError
 from qlearn.schedules import Schedule, as_schedule
 
 
-def network_config_kind(network) -> str | None:
+def distributional_kind(network) -> str | None:
     """"c51" or "qr" for a built-in distributional network, else None."""
     return getattr(network, "kind", None) if hasattr(network, "distribution") else None
 
@@ -162,7 +162,7 @@ class DQNAgent:
                               "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
         if self.network is None:
             object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions))
-        if c.distributional is not None and network_config_kind(self.network) != c.distributional:
+        if c.distributional is not None and distributional_kind(self.network) != c.distributional:
             raise QlearnError(f"--distributional {c.distributional} needs qlearn's distributional network; a network "
                               "of your own gives Q-values only, so leave network= out.")
         check_dqn_memory(self.config, self.spec, self.network)  # one lane; the training code checks all
@@ -342,7 +342,7 @@ class DQNAgent:
         if self.config.double:  # Rainbow: the online network's means pick a', the target's values it
             values_next = self.q_values(params, batch.next_obs)
         else:
-            values_next = self.network.apply(target_params, self._encode(batch.next_obs))
+            values_next = distributional.expected_values(head_next, self.network.kind, self.network.support)
         next_head = distributional.greedy_next(values_next, head_next)
         head = self.distribution(params, batch.obs)
         if self.config.distributional == "qr":

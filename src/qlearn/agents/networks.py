@@ -19,6 +19,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qlearn.agents.distributional import expected_values
 from qlearn.agents.keras_network import KerasQNetwork  # noqa: F401  (keras itself loads only when used)
 from qlearn.errors import QlearnError
 
@@ -98,10 +99,7 @@ class DistributionalMLP(nn.Module):
         return value + out - out.mean(axis=1, keepdims=True)
 
     def __call__(self, obs: jax.Array) -> jax.Array:
-        head = self.distribution(obs)
-        if self.kind == "qr":
-            return head.mean(axis=-1)
-        return jnp.sum(jax.nn.softmax(head, axis=-1) * self.support, axis=-1)
+        return expected_values(self.distribution(obs), self.kind, self.support)
 
 
 class Linear(nn.Module):
