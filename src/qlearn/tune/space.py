@@ -66,6 +66,9 @@ DEFAULT_SPACES: dict[str, dict[str, list | Range]] = {
     "dqn": {"learning_rate": Range(1e-5, 1e-2, log=True), "gamma": GAMMAS,
             "target_update": [100, 250, 500, 1000, 2000], "exploration_fraction": Range(0.05, 0.5),
             "epsilon_min": Range(0.0, 0.1)},
+    # pqn: the numbers that vmap and PQN uses (it has no target network to tune).
+    "pqn": {"learning_rate": Range(1e-5, 1e-2, log=True), "gamma": GAMMAS, "exploration_fraction": Range(0.05, 0.5),
+            "epsilon_min": Range(0.0, 0.1)},
 }
 
 
