@@ -96,6 +96,8 @@ nav:
       - The run folder: explanations/run-folder.md
       - "TD3: a learned maximiser": explanations/td3.md
       - "SAC: the squashed Gaussian": explanations/sac.md
+      - "PQN: no replay, no target network": explanations/pqn.md
+      - "Distributional DQN: C51 and QR-DQN": explanations/distributional.md
   - Reference:
       - reference/index.md
       - CLI: reference/cli.md

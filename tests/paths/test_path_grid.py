@@ -24,7 +24,7 @@ import pytest
 
 import qlearn
 import qlearn.watch
-from qlearn.agents.algos import ALGOS
+from qlearn.agents.algos import ALGOS, CONTINUOUS_ALGOS
 from qlearn.errors import QlearnError, RunInterrupted
 
 import grid_table
@@ -39,11 +39,15 @@ LAUNCHER = Path(__file__).with_name("qlearn_with_path_envs.py")
 MAX_EPISODE_STEPS = 30
 
 
+# The deep algos with a replay buffer to make small (chapter 5's Q-network and PQN have none).
+REPLAYING = ("dqn", *CONTINUOUS_ALGOS)
+
+
 def budget(algo: str) -> dict:
     """The tiny budget of a Python cell (two seeds, a few episodes or a few hundred steps)."""
     if kind_of_algo(algo) not in ("deep", "continuous"):
         return {"episodes": 6, "seeds": 2, "eval_episodes": 2, "chunk_steps": 64}
-    small = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "hidden": (16,)} if algo != "q-network" else {}
+    small = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "hidden": (16,)} if algo in REPLAYING else {}
     return {"steps": 160, "episodes": 1000, "seeds": 2, "eval_episodes": 2, "eval_every": 80, "solve_episodes": 2,
             "dqn": small}
 
@@ -53,7 +57,7 @@ def flags(algo: str) -> list[str]:
     if kind_of_algo(algo) not in ("deep", "continuous"):
         return ["--episodes", "6", "--seeds", "2", "--eval-episodes", "2", "--chunk-steps", "64"]
     small = ["--learning-starts", "40", "--buffer-size", "400", "--batch-size", "16", "--hidden", "16"] \
-        if algo != "q-network" else []
+        if algo in REPLAYING else []
     return ["--steps", "160", "--seeds", "2", "--eval-episodes", "2", "--eval-every", "80", "--solve-episodes", "2", *small]
 
 

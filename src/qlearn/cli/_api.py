@@ -12,6 +12,8 @@ and run-record modules import no JAX.
 
 from __future__ import annotations
 
+import dataclasses
+
 import difflib
 from pathlib import Path
 from typing import Any
@@ -42,11 +44,37 @@ def continuous_config_class():
     return ContinuousConfig
 
 
-def default_dqn_config(algo: str):
-    """The replay and network settings `algo` starts from (a DQN's, chapter 5's, TD3's or SAC's)."""
-    from qlearn.training.config import default_dqn_config as build
+def default_deep_config(algo: str):
+    """The settings a deep `algo` starts from (chapter 5's Q-network, a DQN's, PQN's, TD3's or SAC's)."""
+    from qlearn.training.config import default_deep_config as build
 
     return build(algo)
+
+
+def pqn_config_class():
+    """`PQNConfig` (jax-free)."""
+    from qlearn.agents.pqn_config import PQNConfig
+
+    return PQNConfig
+
+
+def deep_config_class(algo: str):
+    """The config class of a deep algo's `dqn` field (jax-free): PQNConfig for pqn, else DQNConfig."""
+    from qlearn.training.config import deep_config_class as config_class
+
+    return config_class(algo)
+
+
+def deep_field_names() -> set[str]:
+    """The names of every deep agent's config fields (DQNConfig's and PQN's own)."""
+    return {f.name for cls in (dqn_config_class(), pqn_config_class()) for f in dataclasses.fields(cls)}
+
+
+def check_deep_options(algo: str, given: dict) -> None:
+    """Refuse deep options the algo has no use for (`qlearn.agents.pqn_config.check_given`)."""
+    from qlearn.agents.pqn_config import check_given
+
+    check_given(algo, given)
 
 
 def grid_params() -> tuple[str, ...]:

@@ -12,7 +12,8 @@ from typing import Any, Optional
 import qlearn.cli._api as _api
 from qlearn.errors import QlearnError
 
-PANEL = "Deep Q-learning (--algo q-network / dqn)"
+PANEL = "Deep Q-learning (--algo q-network / dqn / pqn)"
+PQN_PANEL = "PQN (--algo pqn)"
 WRAPPERS_PANEL = "Environment wrappers"
 # Defaults when neither the user nor a preset sets them.
 TABULAR_DEFAULTS = {"gamma": 0.9, "epsilon": 0.1, "episodes": 10_000}
@@ -62,7 +63,8 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
     if continuous and algo not in _api.CONTINUOUS_ALGOS:
         named = ", ".join("--" + name.replace("_", "-") for name in continuous)
         raise QlearnError(f"{named} apply to --algo td3 and --algo sac, not {algo}; drop them or change --algo.")
-    config = dataclasses.replace(config, dqn=dataclasses.replace(_api.default_dqn_config(algo), **options))
+    _api.check_deep_options(algo, options)
+    config = dataclasses.replace(config, dqn=dataclasses.replace(_api.default_deep_config(algo), **options))
     if continuous:
         config = dataclasses.replace(config, continuous=_api.continuous_config_class()(**continuous))
     if preset is None and not options:
@@ -75,3 +77,4 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
             _api.CONTINUOUS_ALGOS else DEEP_DEFAULTS
     fill = {k: v for k, v in defaults.items() if k not in train_options}
     return dataclasses.replace(config, **fill, **train_options)
+

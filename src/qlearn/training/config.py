@@ -17,6 +17,7 @@ import numpy as np
 from qlearn.agents.algos import ALGOS, CONTINUOUS_ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
 from qlearn.agents.continuous_config import ContinuousConfig, replay_defaults
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
+from qlearn.agents.pqn_config import PQNConfig
 from qlearn.errors import QlearnError
 
 # Steps per block of pre-drawn uniforms. Small enough that a block's noise and episode rows for
@@ -121,7 +122,7 @@ class TrainConfig:
         """The deep agent's config: `dqn`, or the algo's default (chapter 5's Q-network, a DQN)."""
         if self.dqn is not None:
             return self.dqn
-        return default_dqn_config(self.algo)
+        return default_deep_config(self.algo)
 
     def continuous_config(self) -> ContinuousConfig:
         """TD3's and SAC's own settings: `continuous`, or the defaults."""
@@ -172,7 +173,7 @@ class TrainConfig:
             if isinstance(data.get(name), dict):
                 data[name] = schedule_from_dict(data[name])
         if isinstance(data.get("dqn"), dict):
-            data["dqn"] = DQNConfig.from_dict(data["dqn"])
+            data["dqn"] = deep_config_class(data.get("algo", "")).from_dict(data["dqn"])
         if isinstance(data.get("continuous"), dict):
             data["continuous"] = ContinuousConfig.from_dict(data["continuous"])
         known = {f.name for f in dataclasses.fields(cls)}
@@ -182,19 +183,26 @@ class TrainConfig:
 def dqn_config_from_mapping(fields: dict[str, Any], algo: str) -> DQNConfig:
     """The algo's default DQNConfig (chapter 5's Q-network for "q-network") with `fields` replaced;
     a name that is not a DQNConfig field is refused in one sentence listing the valid ones."""
-    valid = [f.name for f in dataclasses.fields(DQNConfig)]
+    cls = deep_config_class(algo)
+    valid = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(str(name) for name in fields if name not in valid)
     if unknown:
-        raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the DQNConfig fields are {', '.join(valid)}.")
-    return dataclasses.replace(default_dqn_config(algo), **fields)
+        raise QlearnError(f"dqn got unknown field(s) {', '.join(unknown)}; the {cls.__name__} fields are "
+                          f"{', '.join(valid)}.")
+    return dataclasses.replace(default_deep_config(algo), **fields)
 
 
-def default_dqn_config(algo: str) -> DQNConfig:
-    """The replay and network settings `algo` starts from: chapter 5's Q-network, a DQN's, or
-    TD3's and SAC's own (`qlearn.agents.continuous_config.replay_defaults`)."""
+def deep_config_class(algo: str) -> type[DQNConfig]:
+    """The config class of a deep algo's `dqn` field: PQNConfig for pqn, else DQNConfig."""
+    return PQNConfig if algo == "pqn" else DQNConfig
+
+
+def default_deep_config(algo: str) -> DQNConfig:
+    """The settings a deep `algo` starts from: chapter 5's Q-network, PQN's, a DQN's, or TD3's and
+    SAC's replay and networks (`qlearn.agents.continuous_config.replay_defaults`)."""
     if algo in CONTINUOUS_ALGOS:
         return replay_defaults(algo)
-    return q_network_config() if algo == "q-network" else DQNConfig()
+    return q_network_config() if algo == "q-network" else deep_config_class(algo)()
 
 
 def continuous_config_from_mapping(fields: dict[str, Any]) -> ContinuousConfig:

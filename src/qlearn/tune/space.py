@@ -69,6 +69,9 @@ DEFAULT_SPACES: dict[str, dict[str, list | Range]] = {
     # td3, sac: the numbers their lanes hold (learning rate, Polyak tau, discount), one program.
     "td3": {"learning_rate": Range(1e-4, 3e-3, log=True), "gamma": GAMMAS, "tau": Range(0.001, 0.05, log=True)},
     "sac": {"learning_rate": Range(1e-4, 3e-3, log=True), "gamma": GAMMAS, "tau": Range(0.001, 0.05, log=True)},
+    # pqn: the numbers that vmap and PQN uses (it has no target network to tune).
+    "pqn": {"learning_rate": Range(1e-5, 1e-2, log=True), "gamma": GAMMAS, "exploration_fraction": Range(0.05, 0.5),
+            "epsilon_min": Range(0.0, 0.1)},
 }
 
 
