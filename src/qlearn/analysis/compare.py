@@ -113,7 +113,7 @@ def read_summary(path: Path) -> dict[str, Any]:
     return summary
 
 
-def _per_seed(evaluation: dict, metric: str, path: Path) -> tuple[np.ndarray, str]:
+def per_seed(evaluation: dict, metric: str, path: Path) -> tuple[np.ndarray, str]:
     """[lanes] per-seed numbers of a metric and the summary field they came from."""
     fields = {"return": ("per_seed_exact_mean_return", "per_seed_mean_return"),
               "success": ("per_seed_success_rate",), "length": ("per_seed_mean_length",)}[metric]
@@ -132,7 +132,7 @@ def _per_seed(evaluation: dict, metric: str, path: Path) -> tuple[np.ndarray, st
                       "evaluate it with `qlearn eval` first.")
 
 
-def _env_key(record: dict) -> str:
+def env_key(record: dict) -> str:
     """The env's id with its options, e.g. `FrozenLake-v1 is_slippery=False`."""
     spec = record.get("env_spec") or {}
     kwargs = spec.get("kwargs") or record["config"].get("env_kwargs") or {}
@@ -150,8 +150,8 @@ def read_entries(paths, metric: str = "return") -> list[Entry]:
     for path in map(Path, paths):
         record = read_record(path)
         evaluation = read_summary(path)["eval"]
-        scores, source = _per_seed(evaluation, metric, path)
-        returns, _ = _per_seed(evaluation, "return", path)
+        scores, source = per_seed(evaluation, metric, path)
+        returns, _ = per_seed(evaluation, "return", path)
         points = record.get("points") or [{}]
         seeds = int(record["config"].get("seeds", len(scores)))
         if len(scores) != len(points) * seeds:
@@ -161,7 +161,7 @@ def read_entries(paths, metric: str = "return") -> list[Entry]:
             lanes = slice(p * seeds, (p + 1) * seeds)
             entries.append(Entry(
                 run_dir=str(path), point=None if len(points) == 1 else p,
-                label=str(path) if len(points) == 1 else f"{path}#{p}", env_id=_env_key(record),
+                label=str(path) if len(points) == 1 else f"{path}#{p}", env_id=env_key(record),
                 algo=record["config"].get("algo", "?"), params=params, record=record, evaluation=evaluation,
                 scores=scores[lanes], source=source, returns=returns[lanes]))
     return entries

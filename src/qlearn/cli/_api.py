@@ -125,6 +125,9 @@ def check_env_id(env_id: str) -> None:
         return  # `module:EnvId`: make() imports the module and names what is wrong
     import gymnasium  # its registry of ids imports no JAX
 
+    from qlearn.extras import register_family
+
+    register_family(env_id)  # ALE ids: ale-py registers them when imported (or says it is missing)
     if env_id in gymnasium.registry:
         return
     candidates = list(dict.fromkeys([*NATIVE_ENV_IDS, *ENV_ALIASES, *gymnasium.registry.keys()]))

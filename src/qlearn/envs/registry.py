@@ -33,6 +33,7 @@ from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.tabular_table import from_gymnasium as compiled_from_table, has_table
 from qlearn.envs.taxi import Taxi
 from qlearn.errors import QlearnError
+from qlearn.extras import extra_for_entry_point, pip_command, register_family
 
 logger = logging.getLogger("qlearn")
 
@@ -139,7 +140,8 @@ def make(env_id_or_env, **kwargs):
 
     Args:
         env_id_or_env: a Gymnasium id (`"Taxi-v4"`, `"CartPole-v1"`), gym's algorithmic ids
-            (`"Copy-v0"`), an old id (`"Taxi-v3"`, which resolves with a one-line notice),
+            (`"Copy-v0"`), an old id (`"Taxi-v3"`, which resolves with a one-line notice), an
+            Atari id as Gymnasium spells it (`"ALE/Pong-v5"`, which imports ale-py first),
             `"module:EnvId"` (imports `module`, which registers `EnvId` with Gymnasium or
             `qlearn.envs.register`, then makes it), a `gymnasium.Env`, or an env `make` already
             returned.
@@ -165,6 +167,7 @@ def make(env_id_or_env, **kwargs):
             native.spec = dataclasses.replace(native.spec, id=env)
             return native
         return from_gymnasium_env(_gymnasium_make(env_id, kwargs), env, kwargs)
+    register_family(env)  # ALE ids: ale-py registers them when imported
     if env in gymnasium.registry:
         return from_gymnasium_env(_gymnasium_make(env, kwargs))
     raise _unknown_id(env)
@@ -201,10 +204,6 @@ def from_gymnasium_env(gym_env: gymnasium.Env, env_id: str | None = None, kwargs
     return host
 
 
-# Gymnasium's env families whose dependencies one of qlearn's extras installs (pyproject.toml).
-EXTRAS = {"gymnasium.envs.box2d": "box2d"}
-
-
 def _gymnasium_make(env_id: str, kwargs: dict) -> gymnasium.Env:
     """`gymnasium.make(env_id, **kwargs)`; a missing dependency is one sentence with the pip command
     (qlearn's extra where one installs it, else the command Gymnasium's message gives)."""
@@ -223,11 +222,9 @@ def missing_dependency(message: str) -> str:
 
 def install_command(env_id: str, message: str) -> str:
     """The pip command that installs what `env_id` misses (`message`: Gymnasium's)."""
-    entry_point = gymnasium.spec(env_id).entry_point
-    module = entry_point.split(":")[0] if isinstance(entry_point, str) else getattr(entry_point, "__module__", "")
-    for package, extra in EXTRAS.items():
-        if module.startswith(package):
-            return f"pip install 'qlearn[{extra}]'"
+    extra = extra_for_entry_point(gymnasium.spec(env_id).entry_point)
+    if extra is not None:
+        return pip_command(extra)
     package = re.search(r"pip install [\"']?([\w\-\[\],.=<>]+)", message)
     return f"pip install '{package.group(1)}'" if package else "install the package Gymnasium names for it"
 

@@ -211,24 +211,29 @@ class LoadedRun:
         return int(self._greedy(self.agent_states, lane, obs, u))
 
     def metrics(self):
-        """metrics.csv as a pandas DataFrame (checked: its columns there, numbers, one row per episode
-        run.json says was finished)."""
-        from qlearn.runs.safe_files import CSV_MAX_BYTES, read_csv
+        """metrics.csv as a pandas DataFrame (checked: `read_metrics`)."""
+        return read_metrics(self.path, self.record, self.config.episodes)
 
-        path = self.path / "metrics.csv"
-        done = self.record.get("episodes_done")
-        expected = None
-        if isinstance(done, list) and all(isinstance(n, int) and not isinstance(n, bool) for n in done):
-            expected = sum(min(max(n, 0), self.config.episodes) for n in done)
-        # The episodes run.json counts bound what the file can hold, so a file padded far past
-        # them is refused by its size, before pandas spends seconds parsing it.
-        max_bytes = CSV_MAX_BYTES if expected is None else min(CSV_MAX_BYTES, (64 << 10) + METRICS_ROW_BYTES * expected)
-        frame = read_csv(path, max_bytes=max_bytes, columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
-        if expected is not None:
-            if len(frame) != expected:
-                raise QlearnError(f"The metrics file {path} has {len(frame):,} rows, but the run finished "
-                                  f"{expected:,} episodes; it was probably cut short or edited.")
-        return frame
+
+def read_metrics(path: Path, record: dict[str, Any], episodes: int):
+    """metrics.csv of the run folder `path` as a pandas DataFrame, checked: its columns there,
+    numbers, one row per episode run.json (`record`) says was finished, at most `episodes` (the
+    config's budget per lane) per lane; else one sentence naming the file."""
+    from qlearn.runs.safe_files import CSV_MAX_BYTES, read_csv
+
+    path = Path(path) / "metrics.csv"
+    done = record.get("episodes_done")
+    expected = None
+    if isinstance(done, list) and all(isinstance(n, int) and not isinstance(n, bool) for n in done):
+        expected = sum(min(max(n, 0), episodes) for n in done)
+    # The episodes run.json counts bound what the file can hold, so a file padded far past
+    # them is refused by its size, before pandas spends seconds parsing it.
+    max_bytes = CSV_MAX_BYTES if expected is None else min(CSV_MAX_BYTES, (64 << 10) + METRICS_ROW_BYTES * expected)
+    frame = read_csv(path, max_bytes=max_bytes, columns=METRICS_KEYS, numeric=METRICS_KEYS, what="metrics file")
+    if expected is not None and len(frame) != expected:
+        raise QlearnError(f"The metrics file {path} has {len(frame):,} rows, but the run finished "
+                          f"{expected:,} episodes; it was probably cut short or edited.")
+    return frame
 
 
 @contextlib.contextmanager
