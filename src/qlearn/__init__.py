@@ -68,6 +68,7 @@ _PUBLIC = {
     "QlearnError": "qlearn.errors",
     "optimal": "qlearn.mdp",
     "load": "qlearn.runs",
+    "leaderboard": "qlearn.analysis.leaderboard",
     "TrainConfig": "qlearn.training",
     "TrainResult": "qlearn.training",
     "train": "qlearn.training",
@@ -97,5 +98,5 @@ def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     return runs.evaluate_run(run, episodes=episodes, seed=seed)
 
 
-__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",
-           "to_gymnasium", "train"]
+__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "leaderboard", "load", "make", "optimal",
+           "run", "to_gymnasium", "train"]

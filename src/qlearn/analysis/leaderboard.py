@@ -357,7 +357,7 @@ def reference_rows(env: str, evaluation: dict[str, Any]) -> tuple[float | None, 
         rows.append(Reference("optimum (value iteration)", float(optimum["horizon_optimum"]),
                               source="qlearn: the best expected return within the time limit"))
     if threshold is not None:
-        note = "Gymnasium's reward_threshold"
+        note = "the env's reward_threshold (Gymnasium's registration, or qlearn's for its own envs)"
         if optimum.get("horizon_optimum") is not None and threshold > optimum["horizon_optimum"] + 1e-9:
             note += ", above the true optimum: unreachable in expectation"
         rows.append(Reference("threshold", float(threshold), source=note))

@@ -9,43 +9,13 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
-import html
 import json
 from pathlib import Path
 
 from qlearn.analysis import compare as _compare
 from qlearn.analysis import plots
+from qlearn.analysis.html_page import escape as _e, number as _num, page, table as _table
 from qlearn.errors import QlearnError
-
-CSS = """
-body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto; max-width: 1100px;
-       color: #222; line-height: 1.45; padding: 0 1em; }
-h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ddd; padding-bottom: .2em; margin-top: 2em; }
-table { border-collapse: collapse; margin: 1em 0; font-size: .9em; }
-th, td { border: 1px solid #ccc; padding: .3em .6em; text-align: right; }
-th { background: #f3f3f3; } td.l, th.l { text-align: left; }
-.winner { background: #e8f6e8; padding: .6em 1em; border-left: 4px solid #2a2; }
-.nowinner { background: #f6f3e8; padding: .6em 1em; border-left: 4px solid #b90; }
-figure { margin: 1em 0; } figcaption { color: #555; font-size: .9em; }
-img { max-width: 100%; height: auto; border: 1px solid #eee; }
-pre { background: #f7f7f7; padding: .8em; overflow-x: auto; font-size: .85em; }
-.note { color: #555; font-size: .9em; }
-"""
-
-
-def _e(value) -> str:
-    return html.escape(str(value))
-
-
-def _num(value, digits: int = 2) -> str:
-    return "-" if value is None else f"{value:,.{digits}f}"
-
-
-def _table(headers: list[str], rows: list[list[str]], left: int = 1) -> str:
-    head = "".join(f'<th class="l">{_e(h)}</th>' if i < left else f"<th>{_e(h)}</th>" for i, h in enumerate(headers))
-    body = "".join("<tr>" + "".join(f'<td class="l">{c}</td>' if i < left else f"<td>{c}</td>" for i, c in enumerate(row))
-                   + "</tr>" for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def _image(figure, caption: str) -> str:
@@ -150,13 +120,8 @@ def render(paths, metric: str = "return", normalise: bool = False) -> str:
     comparison = _compare.compare(paths, metric=metric, normalise=normalise)
     runs_html = "\n".join(config_section(entry) for entry in comparison.entries if entry.point in (None, 0))
     stamp = _dt.datetime.now().isoformat(timespec="seconds")
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>qlearn report: {len(paths)} run{'s' if len(paths) > 1 else ''}</title>
-<style>{CSS}</style></head>
-<body>
-<h1>qlearn report</h1>
+    title = f"qlearn report: {len(paths)} run{'s' if len(paths) > 1 else ''}"
+    return page(title, f"""<h1>qlearn report</h1>
 <p class="note">{len(paths)} run folder(s), written {_e(stamp)}. The unit of statistics is the seed.</p>
 <h2>Comparison</h2>
 {comparison_section(comparison)}
@@ -165,9 +130,7 @@ def render(paths, metric: str = "return", normalise: bool = False) -> str:
 <h2>Plots</h2>
 {_plots_section(paths, comparison.entries)}
 <h2>Runs</h2>
-{runs_html}
-</body></html>
-"""
+{runs_html}""")
 
 
 def write_report(paths, out, metric: str = "return", normalise: bool = False) -> Path:
@@ -175,7 +138,7 @@ def write_report(paths, out, metric: str = "return", normalise: bool = False) ->
     out = Path(out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise QlearnError(f"Cannot write {out}: the report is an .html file.")
-    page = render(paths, metric=metric, normalise=normalise)
+    text = render(paths, metric=metric, normalise=normalise)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
+    out.write_text(text, encoding="utf-8")
     return out

@@ -15,6 +15,7 @@ from typer.core import TyperGroup
 import qlearn.cli.analysis as analysis
 import qlearn.cli.bandit as bandit
 import qlearn.cli.cache as cache
+import qlearn.cli.leaderboard as leaderboard
 import qlearn.cli.results as results
 import qlearn.cli.train as train
 import qlearn.cli.serve as serve
@@ -32,7 +33,7 @@ QUIET_UNTIL_THEIR_RUN = ("train", "quickstart", "tune")
 class QlearnGroup(TyperGroup):
     """The root group: Typer's, plus `train` and `tune`, whose options are built when they run."""
 
-    ORDER = ("quickstart", "train", "eval", "optimal", "runs", "watch", "compare", "plot", "report", "bandit",
+    ORDER = ("quickstart", "train", "eval", "optimal", "runs", "leaderboard", "watch", "compare", "plot", "report", "bandit",
              "tune", "serve", "cache")
 
     def __init__(self, **settings):
@@ -70,6 +71,7 @@ app.command("quickstart")(train.quickstart_command)
 app.command("eval")(results.eval_command)
 app.command("optimal")(results.optimal_command)
 app.command("runs")(results.runs_command)
+app.command("leaderboard", help=leaderboard.LEADERBOARD_HELP)(leaderboard.leaderboard_command)
 app.command("watch")(results.watch_command)
 app.command("compare", help=analysis.COMPARE_HELP)(analysis.compare_command)
 app.command("plot")(analysis.plot_command)
