@@ -355,11 +355,11 @@ def reference_rows(env: str, evaluation: dict[str, Any]) -> tuple[float | None, 
     optimum = evaluation.get("optimal") or {}
     if optimum.get("horizon_optimum") is not None:
         rows.append(Reference("optimum (value iteration)", float(optimum["horizon_optimum"]),
-                              source="qlearn: the best expected return within the time limit"))
+                              source="exact: the best expected return within the time limit"))
     if threshold is not None:
-        note = "the env's reward_threshold (Gymnasium's registration, or qlearn's for its own envs)"
+        note = "the env's reward_threshold"
         if optimum.get("horizon_optimum") is not None and threshold > optimum["horizon_optimum"] + 1e-9:
-            note += ", above the true optimum: unreachable in expectation"
+            note += ", above the optimum: unreachable in expectation"
         rows.append(Reference("threshold", float(threshold), source=note))
     published = PUBLISHED.get(env)
     if published is not None:

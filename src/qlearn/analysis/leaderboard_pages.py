@@ -109,7 +109,9 @@ def _text_board(board: Board, width: int) -> str:
         name_width = max(len(r.name) for r in board.references)
         for reference in board.references:
             source = reference.url or ("" if reference.source == "qlearn" else reference.source)
-            lines.append(f"{indent}{reference.name.ljust(name_width)}  {reference_value(reference)}  {source}".rstrip())
+            row = f"{indent}{reference.name.ljust(name_width)}  {reference_value(reference)}"
+            joined = f"{row}  {source}".rstrip()
+            lines += [joined] if len(joined) <= width else [row, f"{indent}  {source}"]  # a long note goes below
     return "\n".join(lines)
 
 
