@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from qlearn import book
+import qlearn.book as book  # the module, not the package (`from qlearn import book`), whose public names lead back here
 from qlearn.agents.algos import TABULAR_RULES
 from qlearn.errors import QlearnError
 
