@@ -228,9 +228,10 @@ def leaderboard(envs=(), runs="runs") -> Leaderboard:
     if not root.is_dir():
         raise QlearnError(f"{root} is not a folder of runs; give --runs the folder `qlearn train` wrote them into.")
     listing = list_runs(root)
-    skipped = [problem for problem in listing.broken if " is skipped: " in problem]
-    listed_without_summary = {problem.split(" is listed without")[0] for problem in listing.broken
-                              if " is listed without" in problem}
+    # The folders whose run.json the listing could not read (each sentence starts with its folder);
+    # a listed run's own problems (its summary) are found again, and named, when it is read below.
+    listed = {f"{row['run_dir']} " for row in listing.rows}
+    skipped = [problem for problem in listing.broken if not any(problem.startswith(folder) for folder in listed)]
     wanted = set(envs)
     by_env: dict[str, list[Entry]] = {}
     references: dict[str, tuple[float | None, list[Reference]]] = {}
@@ -241,9 +242,6 @@ def leaderboard(envs=(), runs="runs") -> Leaderboard:
         if row["status"] != "finished":
             skipped.append(f"{path} is skipped: it has not finished (status {row['status']}); "
                            f"resume it with `qlearn train --resume {path}`.")
-            continue
-        if str(path) in listed_without_summary:
-            skipped.append(f"{path} is skipped: its summary.json cannot be read.")
             continue
         try:
             entries, evaluation = read_run(path)
@@ -307,10 +305,10 @@ def read_run(path: Path) -> tuple[list[Entry], dict[str, Any]]:
     frame = read_metrics(path, record, int(config.get("episodes") or 0))
     threshold = evaluation.get("reward_threshold")
     varying = [name for name in points[0] if len({_json(p.get(name)) for p in points}) > 1]
+    returns = {key: rows.sort_values("episode")["return"].to_numpy() for key, rows in frame.groupby(["point", "seed"])}
     entries = []
     for point, params in enumerate(points):
-        lanes = [frame[(frame["point"] == point) & (frame["seed"] == seed)].sort_values("episode")["return"].to_numpy()
-                 for seed in range(seeds)]
+        lanes = [returns.get((point, seed), np.empty(0)) for seed in range(seeds)]
         if any(lane.size == 0 for lane in lanes):
             raise QlearnError(f"{path}/metrics.csv has no episode of some seed of grid point {point}; "
                               "it was cut short or edited")
