@@ -209,3 +209,19 @@ def test_the_html_page_is_self_contained_and_renders_in_headless_chromium(root, 
     result = chromium.check_page(executable, out, tmp_path / "page.png")
     assert result["errors"] == [] and result["title"] == f"qlearn leaderboard: {root}"
     assert (tmp_path / "page.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_the_command_starts_no_jax(root, tmp_path):
+    """It reads JSON and CSV only: no JAX, Flax, Optax or matplotlib in a fresh interpreter."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import json, sys\nsys.argv = ['qlearn', 'leaderboard', '--runs', sys.argv[1], '--json']\n"
+              "from qlearn.cli import main\ntry:\n    main()\nexcept SystemExit:\n    pass\n"
+              "print(json.dumps(sorted(m for m in ('jax', 'flax', 'optax', 'matplotlib') if m in sys.modules)))\n")
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    done = subprocess.run([sys.executable, "-c", script, str(root)], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))})
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == []

@@ -6,8 +6,7 @@ scored. Here each finished run (each grid point of a grid run) is one entry, wit
 - *solved at*: per seed, the first episode at which the mean of the last 100 training returns
   (episodes E-99..E, a full window) reaches the env's threshold (Gymnasium's `reward_threshold`,
   or qlearn's own for its native envs); the entry shows the median over seeds, counting a seed that
-  never got there as never (so it is "-" unless more than half the seeds solved). Gym's old
-  scoreboard called E - 100 "episodes before solve";
+  never got there as never (so it is "-" unless more than half the seeds solved);
 - *best 100*: per seed, the best mean of 100 consecutive training returns (the mean of them all
   when a seed trained fewer); the entry shows its mean over seeds;
 - *greedy*: the greedy evaluation after training (summary.json: the exact expected return where
