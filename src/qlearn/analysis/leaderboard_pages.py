@@ -7,6 +7,7 @@ numbers are made (the window, the interval, the order) once, under the boards.
 from __future__ import annotations
 
 import datetime as _dt
+import textwrap
 from pathlib import Path
 
 from qlearn.analysis.html_page import escape, page, table
@@ -102,7 +103,7 @@ def _text_board(board: Board, width: int) -> str:
         if wide and (interval(entry.best_window) or interval(entry.greedy)):
             lines.append(f"{indent}95% CI: best {WINDOW} {interval(entry.best_window) or '-'}, "
                          f"greedy {interval(entry.greedy) or '-'}")
-        lines.append(f"{indent}{entry.settings}")
+        lines += textwrap.wrap(entry.settings, width - 1, initial_indent=indent, subsequent_indent=indent)
         lines.append(f"{indent}{entry.label}" + (f"  gif {entry.gif}" if entry.gif else ""))
     if board.references:
         lines.append("  references")
@@ -116,8 +117,6 @@ def _text_board(board: Board, width: int) -> str:
 
 
 def _wrap(text: str, width: int) -> str:
-    import textwrap
-
     return textwrap.fill(text, width=max(40, width - 1))
 
 
