@@ -18,7 +18,7 @@ LEADERBOARD_HELP = ("A score sheet per env of every run under --runs, best first
 
 @friendly
 def leaderboard_command(
-    envs: Optional[List[str]] = typer.Argument(None, metavar="[ENV]...",
+    envs: Optional[List[str]] = typer.Argument(None, metavar="ENV",
                                                help="Env ids to show (default: every env with a run)."),
     runs: Path = typer.Option(Path("runs"), "--runs", help="Folder holding run folders (where `qlearn runs` looks)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print Markdown tables (for a wiki or a README)."),
