@@ -69,6 +69,7 @@ _PUBLIC = {
     "QlearnError": "qlearn.errors",
     "optimal": "qlearn.mdp",
     "load": "qlearn.runs",
+    "leaderboard": "qlearn.analysis.leaderboard",
     "TrainConfig": "qlearn.training",
     "TrainResult": "qlearn.training",
     "train": "qlearn.training",
@@ -89,5 +90,5 @@ def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
     return runs.evaluate_run(run, episodes=episodes, seed=seed)
 
 
-__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "load", "make", "optimal", "run",
-           "to_gymnasium", "train"]
+__all__ = ["QlearnError", "Run", "TrainConfig", "TrainResult", "evaluate", "leaderboard", "load", "make", "optimal",
+           "run", "to_gymnasium", "train"]
