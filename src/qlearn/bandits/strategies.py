@@ -94,6 +94,8 @@ class Strategy:
         probs_use_time: `probs` depends on t, not only on the state (UCB's ln t); False lets an
             offline pass reuse the probabilities until the next update (Thompson's Monte Carlo
             probabilities cost PROBS_SAMPLES posterior draws each).
+        probs_sampled: `probs` is a Monte Carlo estimate over PROBS_SAMPLES posterior draws (the
+            Thompson family): costly with many arms, and exact only to its sampling error.
     """
 
     name: str
@@ -104,6 +106,7 @@ class Strategy:
     batch_select: Callable | None = None
     bernoulli_only: bool = False
     probs_use_time: bool = True
+    probs_sampled: bool = False
 
     def select_many(self, states: ArmState, key: jax.Array, t) -> jax.Array:
         """[R] arms for a batch of R runs' states (leading axis R) at step t."""
@@ -347,7 +350,7 @@ def _thompson_strategy(name, params, update, small_shapes: bool) -> Strategy:
         return jax.nn.one_hot(jnp.argmax(samples, -1), samples.shape[-1]).mean(0)
 
     return Strategy(name, _init(params), select, update, probs, batch_select=batch_select, bernoulli_only=True,
-                    probs_use_time=False)
+                    probs_use_time=False, probs_sampled=True)
 
 
 def thompson(prior_alpha: float = 1.0, prior_beta: float = 1.0) -> Strategy:
@@ -403,7 +406,7 @@ def thompson_gaussian(noise_std: float = 1.0, prior_mean: float = 0.0, prior_std
         return jax.nn.one_hot(jnp.argmax(samples, -1), samples.shape[-1]).mean(0)
 
     return Strategy(f"thompson-gaussian:{noise_std:g}", _init(params), select, sample_average_update, probs,
-                    batch_select=batch_select, probs_use_time=False)
+                    batch_select=batch_select, probs_use_time=False, probs_sampled=True)
 
 
 def optimistic(q0: float = 5.0, alpha: float | None = 0.1) -> Strategy:

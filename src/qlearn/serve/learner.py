@@ -2,12 +2,21 @@
 
 A `Learner` holds a strategy's state and answers two batched calls, each one compiled program:
 
-- `decide(contexts, policy)`: n arms drawn by the strategy's `select` from the current state (one
-  key each, `vmap`ped over the batch) and the [n, A] probabilities its `probs` gave every arm
-  (the propensities offline evaluation needs).
+- `decide(contexts, policy)`: n arms drawn by the strategy's `select` (one key each, `vmap`ped
+  over the batch) and the [n, A] probabilities that policy gave every arm (the propensities
+  offline evaluation needs).
 - `learned(arms, rewards, contexts)`: the state after the strategy's `update` on each reward in
   order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
   rewards are committed.
+
+Without a context, decisions are drawn from a `Posterior`: a state, the rewards it learned and
+the probabilities it gives every arm, which every decision drawn from it logs. A strategy whose
+probabilities are exact (greedy, UCB, ...) makes its posterior from the latest state when it next
+decides. One whose probabilities are a Monte Carlo estimate (the Thompson family: PROBS_SAMPLES
+posterior draws of every arm, about 10^6 numbers at 1,000 arms) has them computed by `refresh` on
+the service's propensity thread after rewards are kept: until that is done, decisions are still
+drawn from the previous posterior and log its probabilities, so a logged propensity is always
+the one of the posterior its draw came from, and a decision costs one draw per arm.
 
 Batches are padded to a few fixed sizes (`BUCKETS`), compiled by `warm` on a worker thread: the
 experiment takes traffic once the smallest is ready, and a batch uses only the sizes compiled so
@@ -18,6 +27,7 @@ shares it among every request of a micro-batch.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import gc
 import secrets
@@ -173,6 +183,17 @@ def precompile_elsewhere(config: ExperimentConfig, sizes: tuple[int, ...]) -> bo
     return done.returncode == 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Posterior:
+    """What non-contextual decisions are drawn from: a state, the rewards folded into it (the t
+    the strategy reads) and the probabilities [A] (float64) it gives each arm, which is what every
+    decision drawn from it logs as its propensity."""
+
+    state: object
+    learned: int
+    probs: np.ndarray
+
+
 class Learner:
     """One experiment's strategy state; `learned` counts the rewards folded into it."""
 
@@ -185,26 +206,35 @@ class Learner:
         # The state and key are made on first use (`warm`, on the warming thread): a new shape's
         # init runs eager JAX operations, each compiled once, about a second the serving thread
         # must not spend.
-        self._state, self._key = None, None
+        self._state, self._key = None, None  # _state: (state, learned), see `current`
         self._uniform_state = None  # the `random` strategy's state (it reads only the arm count)
         self.seed = secrets.randbits(63) if seed is None else seed
         self.rng = np.random.default_rng(self.seed)  # the host's draws (the minimum weight's mixing)
         self.calls = 0
-        self._probs, self._probs_stamp = None, None
-        self.learned = 0
+        # The posterior non-contextual decisions are drawn from (None: made on first use). With
+        # Monte Carlo probabilities only `warm` and `refresh` make it, off the answering thread.
+        self.posterior: Posterior | None = None
+        self.sampled = not self.contextual and getattr(self.strategy, "probs_sampled", False)
         self.ready: tuple[int, ...] = ()  # the padded sizes `warm` compiled (empty: compile on first use)
 
     @property
     def state(self):
         """The strategy's state (a pytree), made on first use."""
+        return self.current()[0]
+
+    def current(self) -> tuple:
+        """(state, learned): the latest state and its count of rewards, one consistent pair (`keep`
+        replaces both in one assignment, so another thread never reads a state with another's count)."""
         if self._state is None:
-            self._state = (self.strategy.init(self.config.n_arms, self.width) if self.contextual
-                           else self.strategy.init(self.config.n_arms))
+            state = (self.strategy.init(self.config.n_arms, self.width) if self.contextual
+                     else self.strategy.init(self.config.n_arms))
+            self._state = (state, 0)
         return self._state
 
-    @state.setter
-    def state(self, value) -> None:
-        self._state = value
+    @property
+    def learned(self) -> int:
+        """The rewards folded into the latest state."""
+        return 0 if self._state is None else self._state[1]
 
     @property
     def key(self):
@@ -254,17 +284,37 @@ class Learner:
 
     def _strategy_decide(self, matrix, count):
         select, probs, _ = _programs(self.config.strategy, self.contextual)
-        chosen = select(self.state, self.key, self.calls, self.learned, matrix)
         if self.contextual:
-            return chosen, probs(self.state, self.key, self.calls, self.learned, matrix)
-        # Without a context the probabilities depend on the state and t = rewards learned only, so
-        # they are computed once per state (Thompson's cost 1,000 posterior draws), not per batch,
-        # by one program (it ignores the contexts: always given the smallest padded shape).
-        if self._probs_stamp != self.learned:
-            self._probs = np.asarray(probs(self.state, self.key, self.calls, self.learned, matrix[:BUCKETS[0]]),
-                                     np.float64)
-            self._probs_stamp = self.learned
-        return chosen, np.broadcast_to(self._probs, (count, self.config.n_arms))
+            state, learned = self.current()
+            return (select(state, self.key, self.calls, learned, matrix),
+                    probs(state, self.key, self.calls, learned, matrix))
+        posterior = self.serving()
+        chosen = select(posterior.state, self.key, self.calls, posterior.learned, matrix)
+        return chosen, np.broadcast_to(posterior.probs, (count, self.config.n_arms))
+
+    def serving(self) -> Posterior:
+        """The posterior decisions are drawn from now: the latest state's for exact probabilities;
+        with Monte Carlo ones the last `refresh` made (the latest state's only when none was made)."""
+        posterior = self.posterior
+        if posterior is None or (not self.sampled and posterior.learned != self.learned):
+            posterior = self.posterior = self._posterior_of(*self.current())
+        return posterior
+
+    def refresh(self) -> bool:
+        """Make the latest state the served posterior, computing its probabilities (on the
+        service's propensity thread: Thompson's PROBS_SAMPLES x A posterior draws); True if it did."""
+        state, learned = self.current()
+        if self.posterior is not None and self.posterior.learned >= learned:
+            return False
+        self.posterior = self._posterior_of(state, learned)  # one assignment: the database thread reads it
+        return True
+
+    def _posterior_of(self, state, learned: int) -> Posterior:
+        # The probabilities depend on the state and t only: one program, which ignores the
+        # contexts (always given the smallest padded shape), keyed by the state's count.
+        probs = _programs(self.config.strategy, self.contextual)[1]
+        matrix = self._matrix(None, 0, BUCKETS[0])
+        return Posterior(state, learned, np.asarray(probs(state, self.key, learned, learned, matrix), np.float64))
 
     def _arm_counts(self):
         if self._uniform_state is None:
@@ -288,8 +338,7 @@ class Learner:
 
     def keep(self, state, count: int) -> None:
         """Adopt a state that has learned `count` more rewards (after they are committed)."""
-        self.state = state
-        self.learned += count
+        self._state = (state, self.learned + count)
 
     @property
     def warmed(self) -> bool:
@@ -301,7 +350,7 @@ class Learner:
         thread: `Service.warm_later`), and from then on use them. Reads the state, changes nothing
         else, so it may run while the database thread serves this and other experiments."""
         select, probs, learn = _programs(self.config.strategy, self.contextual)
-        state, t = self.state, self.learned
+        state, t = self.current()
         uniform = self.config.mode == "ab" or self.config.burn_in > 0
         for size in sizes:
             matrix = self._matrix(None, 0, size)
@@ -311,8 +360,10 @@ class Learner:
                 jax.block_until_ready(_uniform_program()(self._arm_counts(), self.key, 0, matrix))
             if self.config.mode == "bandit":
                 jax.block_until_ready(select(state, self.key, 0, t, matrix))
-                if self.contextual or size == BUCKETS[0]:
+                if self.contextual:
                     jax.block_until_ready(probs(state, self.key, 0, t, matrix))
+                elif size == BUCKETS[0]:
+                    self.refresh()  # the first posterior, before the experiment takes traffic
             self.ready = tuple(sorted({*self.ready, size}))  # one assignment: the database thread reads it
             _COMPILED.add(_program_set(self.config, size))
         # The compiles' objects live as long as the process: out of the collector's sight, as at
@@ -322,7 +373,7 @@ class Learner:
     def arm_counts(self) -> dict | None:
         """{counts, sums} per arm as the learned state holds them (strategies with per-arm counts
         only; None before the state is made, which is never done here)."""
-        counts = getattr(self._state, "counts", None)
+        counts = getattr(self._state[0], "counts", None) if self._state is not None else None
         if counts is None or np.ndim(counts) != 1:
             return None
         return {"counts": np.asarray(counts, np.float64).tolist(), "sums": np.asarray(self.state.sums, np.float64).tolist()}

@@ -96,6 +96,9 @@ class Service:
         self._warming: dict[int, concurrent.futures.Future] = {}
         # Statistics (posterior draws, intervals) of GET /v1/experiments/{name}, off the database thread.
         self.stats_pool = concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="qlearn-serve-stats")
+        # Monte Carlo propensities of a new posterior (Thompson's), off the database thread.
+        self._propensities = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-propensities")
+        self._refreshing: set[int] = set()  # experiments with a refresh queued and not started
         self._retry_at, self._retry_wait = 0.0, self.RETRY_FIRST
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -111,8 +114,8 @@ class Service:
         if self._thread is not None and self._thread.is_alive():
             self.queue.put(None)
             self._thread.join(timeout=30)
-        self._warmer.shutdown(wait=False, cancel_futures=True)
-        self.stats_pool.shutdown(wait=False, cancel_futures=True)
+        for pool in (self._warmer, self.stats_pool, self._propensities):
+            pool.shutdown(wait=False, cancel_futures=True)
 
     # -- warming (a worker thread) ----------------------------------------------------------------
     def warm_later(self, runtime: Runtime) -> concurrent.futures.Future:
@@ -132,6 +135,22 @@ class Service:
         except Exception:  # it still serves, compiling on first use, rather than never
             log.exception("qlearn serve: warming experiment %s failed; it compiles on first use", runtime.config.name)
             runtime.learner.ready = runtime.learner.ready or BUCKETS
+
+    # -- propensities (a worker thread) -----------------------------------------------------------
+    def _keep(self, runtime: Runtime, state, count: int) -> None:
+        """Adopt a state that learned `count` more committed rewards; a strategy with Monte Carlo
+        propensities serves it once the propensity thread has computed them (`Learner.refresh`)."""
+        runtime.learner.keep(state, count)
+        if runtime.learner.sampled and runtime.id not in self._refreshing:
+            self._refreshing.add(runtime.id)  # at most one queued per experiment: it reads the latest state
+            self._propensities.submit(self._refresh_posterior, runtime)
+
+    def _refresh_posterior(self, runtime: Runtime) -> None:
+        self._refreshing.discard(runtime.id)  # first: a state kept from now on queues the next refresh
+        try:
+            runtime.learner.refresh()
+        except Exception:  # decisions go on from the previous posterior
+            log.exception("qlearn serve: the propensities of experiment %s failed", runtime.config.name)
 
     async def until_warm(self, name: str) -> None:
         """Wait (without blocking the event loop) until experiment `name` has its programs."""
@@ -285,7 +304,7 @@ class Service:
                     kept = self._batch([w for w in batch if w.kind == "reward"],
                                        [w for w in batch if w.kind == "decide"])
                     for runtime, state, count in kept:
-                        runtime.learner.keep(state, count)
+                        self._keep(runtime, state, count)
                 except Exception as error:
                     if is_outage(error):
                         self._lost(error)
@@ -371,7 +390,7 @@ class Service:
         arms = np.array([r[0] for r in rows], np.int32)
         values = np.array([r[1] for r in rows], np.float32)
         contexts = _contexts(runtime, [r[2] for r in rows])
-        runtime.learner.keep(runtime.learner.learned_state(arms, values, contexts), len(rows))
+        self._keep(runtime, runtime.learner.learned_state(arms, values, contexts), len(rows))
 
     # -- rewards ----------------------------------------------------------------------------------
     def _rewards(self, works: list[Work]):
@@ -582,7 +601,7 @@ class Service:
                     kept.append((runtime, runtime.learner.learned_state(arms, np.full(len(rows), value, np.float32),
                                                                          contexts), len(rows)))
         for runtime, state, count in kept:
-            runtime.learner.keep(state, count)
+            self._keep(runtime, state, count)
 
 
 def preload() -> None:
