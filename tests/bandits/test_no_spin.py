@@ -38,7 +38,8 @@ def test_valid_beta_draws_are_unchanged_by_the_bound():
     draws = np.asarray(_sampling.draw_beta(jax.random.key(3), jnp.ones(10), jnp.ones(10), (20_000,)))
     assert np.isfinite(draws).all()
     assert abs(draws.mean() - 0.5) < 0.005 and abs(draws.var() - 1 / 12) < 0.002
-    assert _sampling.max_retry_rounds(200_000) == 2 * 3125 + 64
+    assert _sampling.max_retry_rounds(200_000) == 2 * 16 + 64  # a pool of 12,500 candidates a round
+    assert _sampling.max_retry_rounds(1000) == 2 * 16 + 64  # a pool of 64 (POOL)
 
 
 def test_thompson_offline_on_negative_rewards_is_a_sentence_not_a_hang():

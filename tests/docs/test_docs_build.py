@@ -195,7 +195,7 @@ def test_the_serve_page_ran_against_a_live_server(built_site):
     assert "log.csv: 2,001 rounds, 3 ads" in text  # the exported log, read by qlearn bandit offline
     assert re.search(r"qlearn_serve_decisions_total\{[^}]*\} \d", text)  # /metrics of the same process
     assert "while it is down: cannot reach the service" in text and "the same: True" in text
-    assert '"status":"stopped"' in text and 'is stopped; resume it to decide again."}  (HTTP 409)' in text
+    assert '"status":"stopped"' in text and 'is stopped for good (a stopped experiment cannot be resumed)' in text and "(HTTP 409)" in text
 
 
 @pytest.mark.slow

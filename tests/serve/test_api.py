@@ -86,7 +86,7 @@ def test_every_error_status_of_every_endpoint(db_url):
         assert "another experiment" in error_of(api.post(decide, "writer", json={"decision_id": "d-other"}), 409)
         error_of(api.post("/v1/experiments/ads/resume"), 409)  # it is active
         assert api.post("/v1/experiments/ads/pause").json()["status"] == "paused"
-        assert "is paused" in error_of(api.post(decide, "writer", json={}), 409)
+        assert "is paused; resume it" in error_of(api.post(decide, "writer", json={}), 409)
         assert api.post("/v1/decisions/d-ads/reward", "writer", json={"value": 0}).status_code == 200
         assert api.post("/v1/experiments/ads/resume").json()["status"] == "active"
         # 413
@@ -137,8 +137,9 @@ def test_every_error_status_of_every_endpoint(db_url):
         # stop: the best arm with its probability, then no more decisions
         stopped = api.post("/v1/experiments/ads/stop").json()
         assert stopped["report"]["best_arm"] in ("a", "b", "c") and 0 < stopped["report"]["probability_best"] <= 1
-        assert "is stopped" in error_of(api.post(decide, "writer", json={}), 409)
-        error_of(api.post("/v1/experiments/ads/resume"), 409)
+        refusal = error_of(api.post(decide, "writer", json={}), 409)
+        assert "is stopped for good" in refusal and "create a new experiment" in refusal and "resume it" not in refusal
+        assert "cannot resume" in error_of(api.post("/v1/experiments/ads/resume"), 409)  # as the refusal says
         assert done["decision_id"] == "d-ads"
 
 

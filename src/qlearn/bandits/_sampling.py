@@ -21,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-POOL = 64  # fresh candidates per retry round, shared by all rejected elements of the batch
+POOL = 64  # the fewest fresh candidates per retry round, shared by all rejected elements of the batch ...
+POOL_SHARE = 16  # ... and at least one per this many elements: a big batch is not retried 64 at a time
 
 
 CANDIDATES = 1  # Marsaglia-Tsang candidates drawn up front per gamma draw (more measured slower on CPU)
@@ -88,19 +89,28 @@ def gamma(shape: jax.Array, z: jax.Array, u: jax.Array, key: jax.Array) -> jax.A
     return jnp.where(valid, flat.reshape(shape.shape), jnp.nan)
 
 
+def pool_size(elements: int) -> int:
+    """Fresh candidates per retry round for a batch of `elements` gamma draws: POOL, or one per
+    POOL_SHARE elements if that is more. About 5 % of first candidates are rejected, so a pool of
+    64 took elements / 1,300 rounds, each over the whole batch: hundreds for the 10^6 draws of a
+    1,000-armed Thompson's probabilities (about 100 s here); a pool that grows with the batch
+    takes a few."""
+    return max(POOL, -(-elements // POOL_SHARE))
+
+
 def max_retry_rounds(elements: int) -> int:
     """The retry loop's bound for a batch of `elements` gamma draws.
 
-    Each round offers POOL fresh candidates, each accepted with probability over 95 % at a valid
-    shape, so even a batch rejected whole needs about elements / (0.95 POOL) rounds; twice that
-    plus 64 is never reached by valid shapes (the chance is below 1e-30) and ends any other loop.
+    Each round offers `pool_size` fresh candidates, each accepted with probability over 95 % at a
+    valid shape, so even a batch rejected whole needs about elements / (0.95 pool) rounds; twice
+    that plus 64 is never reached by valid shapes (the chance is below 1e-30) and ends any other loop.
     """
-    return 2 * -(-elements // POOL) + 64
+    return 2 * -(-elements // pool_size(elements)) + 64
 
 
 def _retry(shape, draw, ok, key):
     """Redraw rejected elements from pools of POOL fresh candidates until all are accepted."""
-    rounds = max_retry_rounds(shape.size)
+    rounds, pool = max_retry_rounds(shape.size), pool_size(shape.size)
 
     def still_rejected(carry):
         return ~jnp.all(carry[1]) & (carry[2] < rounds)
@@ -108,12 +118,12 @@ def _retry(shape, draw, ok, key):
     def redraw(carry):
         draw, ok, round_ = carry
         key_z, key_u = jax.random.split(jax.random.fold_in(key, round_))
-        z = jax.random.normal(key_z, (POOL,))
-        u = jax.random.uniform(key_u, (POOL,))
+        z = jax.random.normal(key_z, (pool,))
+        u = jax.random.uniform(key_u, (pool,))
         rank = jnp.cumsum(~ok) - 1  # the k-th rejected element takes the k-th pool candidate
-        slot = jnp.clip(rank, 0, POOL - 1)
+        slot = jnp.clip(rank, 0, pool - 1)
         candidate, accepted = _marsaglia_tsang(shape, z[slot], u[slot])
-        fixed = ~ok & (rank < POOL) & accepted
+        fixed = ~ok & (rank < pool) & accepted
         return jnp.where(fixed, candidate, draw), ok | fixed, round_ + 1
 
     draw, ok, _ = jax.lax.while_loop(still_rejected, redraw, (draw, ok, jnp.int32(0)))

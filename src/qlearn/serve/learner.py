@@ -39,8 +39,9 @@ import numpy as np
 from qlearn.serve.experiments import ExperimentConfig
 
 # Padded batch sizes. Under load a micro-batch holds tens of decisions or rewards: padded to 1024
-# they cost 1,024 posterior draws (Thompson) or scan steps each, so the sizes step by 4x.
-BUCKETS = (16, 64, 256, 1024)
+# they cost 1,024 posterior draws (Thompson) or scan steps each, so the sizes step by 4x; a lone
+# decision (the common case off peak) is its own size: padded to 16 it drew 16 x A numbers.
+BUCKETS = (1, 16, 64, 256, 1024)
 POLICIES = ("strategy", "uniform", "baseline")
 
 
@@ -102,10 +103,13 @@ def _programs(spec: str, contextual: bool):
     strategy = strategy_of(spec, contextual)
 
     def select(state, key, counter, t, contexts):
-        keys = jax.random.split(jax.random.fold_in(key, counter), contexts.shape[0])
+        key = jax.random.fold_in(key, counter)
         if contextual:
+            keys = jax.random.split(key, contexts.shape[0])
             return jax.vmap(strategy.select, (None, 0, 0, None))(state, contexts, keys, t)
-        return jax.vmap(strategy.select, (None, 0, None))(state, keys, t)
+        # n decisions from one state, as n runs' states: Thompson draws them as one [n, A] block.
+        states = jax.tree.map(lambda leaf: jnp.broadcast_to(leaf, (contexts.shape[0], *jnp.shape(leaf))), state)
+        return strategy.select_many(states, key, t)
 
     def probs(state, key, counter, t, contexts):
         key = jax.random.fold_in(key, -counter)

@@ -487,7 +487,7 @@ class Service:
                 if runtime is None:
                     raise Refused(404, f"there is no experiment named {name!r}; create it first (POST /v1/experiments).")
                 if runtime.status != "active":
-                    raise Refused(409, f"experiment {name!r} is {runtime.status}; resume it to decide again.")
+                    raise Refused(409, not_deciding(name, runtime.status))
                 self._refuse_cold(runtime)
                 vectors = []
                 for index, (decision_id, context) in enumerate(requests):
@@ -602,6 +602,14 @@ class Service:
                                                                          contexts), len(rows)))
         for runtime, state, count in kept:
             self._keep(runtime, state, count)
+
+
+def not_deciding(name: str, status: str) -> str:
+    """The refusal of a decision on a paused or stopped experiment (only a paused one resumes)."""
+    if status == "paused":
+        return f"experiment {name!r} is paused; resume it (POST /v1/experiments/{name}/resume) to decide again."
+    return (f"experiment {name!r} is stopped for good (a stopped experiment cannot be resumed); its log and "
+            f"report stay readable: create a new experiment to decide again.")
 
 
 def preload() -> None:
