@@ -1,6 +1,7 @@
 """Load on `qlearn serve` over loopback: wrk, concurrency 64, half decisions and half rewards.
 
     python benchmarks/serve_load.py [--seconds 10] [--connections 64] [--repeats 3] [--quick] [--json]
+    python benchmarks/serve_load.py --unknown-keys 50000   # the server's memory under random unknown keys
 
 Three servers, all started first, on the same stack (FastAPI on uvicorn, one process each):
 (a) a bare endpoint answering both routes with a constant JSON (the HTTP stack's ceiling here),
@@ -46,6 +47,17 @@ request = function()
   end
   local slot = %(offset)d + tid * %(pool)d + (counter / 2) %% %(pool)d
   return wrk.format("POST", "/v1/decisions/pre-" .. slot .. "/reward", headers, '{"value":' .. (slot %% 3 == 0 and 1 or 0) .. '}')
+end
+"""
+# Every request a fresh random key that no server knows: each is refused 401 and must leave nothing behind.
+UNKNOWN_KEYS_LUA = r"""
+local threads_made = 0
+function setup(thread) thread:set("tid", threads_made); threads_made = threads_made + 1 end
+function init(args) math.randomseed(os.time() * 100 + tid) end
+request = function()
+  local key = string.format("qlk_%08x%08x%08x%08x", math.random(0, 0x7fffffff), math.random(0, 0x7fffffff),
+                            math.random(0, 0x7fffffff), math.random(0, 0x7fffffff))
+  return wrk.format("POST", "/v1/experiments/bench/decisions", {["Authorization"] = "Bearer " .. key}, "{}")
 end
 """
 BARE_APP = '''
@@ -156,9 +168,9 @@ def service(db, args, env, pool):
     url = f"http://127.0.0.1:{port}"
     command = [sys.executable, "-m", "qlearn.cli", "serve", "--db", db, "--port", str(port), "--rate-limit", "0",
                "--log-level", "warning"]
-    with server(command, env, url):
+    with server(command, env, url) as process:
         prepare(url, admin, pool * args.threads * (args.repeats + 1))
-        yield url, admin
+        yield url, admin, process.pid
 
 
 def summarize(runs: list[dict], bare_runs: list[dict]) -> dict:
@@ -182,15 +194,20 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="3-second runs")
     parser.add_argument("--skip-postgresql", action="store_true")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--unknown-keys", type=int, default=0, metavar="N",
+                        help="instead: N requests with random unknown keys on SQLite; the server's memory before and after")
     args = parser.parse_args()
     if args.quick:
         args.seconds = 3
     if shutil.which("wrk") is None:
-        raise SystemExit("benchmarks/serve_load.py needs wrk (Debian: apt-get install wrk).")
+        raise SystemExit("benchmarks/serve_load.py needs wrk, which is not installed; install it with "
+                         "apt-get install -y wrk (Debian's package).")
     from qlearn.serve import pgtemp
 
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "QLEARN_CPU_DEVICES": "1"}
     env.pop("XLA_FLAGS", None)
+    if args.unknown_keys:
+        return unknown_keys(args, env)
     # Rewards use each pre-made decision once: enough of them for a run at 8,000 requests/s.
     pool = max(2000, (args.seconds + 1) * 4000 // args.threads)
     load_before = os.getloadavg()[0]
@@ -203,10 +220,10 @@ def main() -> None:
         stack.enter_context(server([sys.executable, "-m", "uvicorn", "bare_app:app", "--port", str(port),
                                     "--log-level", "warning", "--no-access-log", "--app-dir", folder],
                                    env, targets["bare"][0]))
-        targets["sqlite"] = stack.enter_context(service(str(Path(folder) / "bench.sqlite"), args, env, pool))
+        targets["sqlite"] = stack.enter_context(service(str(Path(folder) / "bench.sqlite"), args, env, pool))[:2]
         if not args.skip_postgresql:
             base = stack.enter_context(pgtemp.temporary_cluster())
-            targets["postgresql"] = stack.enter_context(service(pgtemp.new_database(base), args, env, pool))
+            targets["postgresql"] = stack.enter_context(service(pgtemp.new_database(base), args, env, pool))[:2]
         for name, (url, key) in targets.items():  # warm: compile every batch size
             run_wrk(url, key, "bench", pool, 2, args.connections, args.threads, run=0)
         for repeat in range(1, args.repeats + 1):
@@ -230,6 +247,40 @@ def main() -> None:
               f"{row['errors']:>8}{row['ratio_rps_to_bare']:>8.2f}{row['ratio_p99_to_bare']:>12.2f}"
               f"{row['decisions_per_second_per_core']:>18,.0f}")
     print(f"BanditDB: {BANDITDB_PER_CORE:,.0f} decisions/s per core (10,000/s on 4 cores, its own figure).")
+
+
+def rss_mib(pid: int) -> float:
+    """The resident memory of process `pid` in MiB (Linux's /proc)."""
+    text = Path(f"/proc/{pid}/status").read_text()
+    return int(re.search(r"VmRSS:\s+(\d+) kB", text).group(1)) / 1024
+
+
+def unknown_keys(args, env) -> None:
+    """`args.unknown_keys` requests, each with a fresh random key, at 64 connections: the server's
+    RSS before (after 2,000 such requests, so allocator pools and caches are warm) and after.
+    wrk runs for a fixed time, so the time is sized from a first short run's rate."""
+    with tempfile.TemporaryDirectory() as folder:
+        script = Path(folder) / "unknown.lua"
+        script.write_text(UNKNOWN_KEYS_LUA)
+
+        def run(seconds: float) -> dict:
+            done = subprocess.run(["wrk", f"-t{args.threads}", f"-c{args.connections}", f"-d{max(1, round(seconds))}s",
+                                   "--latency", "-s", str(script), url], capture_output=True, text=True,
+                                  timeout=seconds + 120)
+            requests = int(re.search(r"(\d+) requests in", done.stdout).group(1))
+            return {**parse_wrk(done.stdout), "requests": requests}
+
+        with service(str(Path(folder) / "bench.sqlite"), args, env, 10) as (url, _admin, pid):
+            first = run(2)
+            before = rss_mib(pid)
+            sent = 0
+            while sent < args.unknown_keys:
+                rate = max(first["requests_per_second"], 100.0)
+                sent += run((args.unknown_keys - sent) / rate)["requests"]
+            after = rss_mib(pid)
+    print(f"{sent:,} requests with random unknown keys ({first['requests_per_second']:,.0f}/s, all refused: "
+          f"non-2xx {first['errors']:,} of the first {first['requests']:,}): server RSS {before:.1f} -> {after:.1f} MiB "
+          f"({after - before:+.1f} MiB)")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """No request waits for another's compile, import or statistics: a ticker deciding every 20 ms on
 one experiment while a second one (a strategy and shape never compiled in this cache) is
-created, shown and sent a batch of 1,000 decisions, on a real `qlearn serve` over loopback."""
+created, shown and sent a batch of 1,000 decisions, and a 10,000-arm one is refused, on a real
+`qlearn serve` over loopback."""
 
 from __future__ import annotations
 
@@ -51,6 +52,11 @@ def test_a_ticker_sees_no_answer_over_100_ms_while_another_experiment_is_created
                                                       "strategy": "linucb:0.5", "features": features})
         assert created.status_code == 201, created.text
         phases["create"].append(time.perf_counter())
+        phases["huge"] = [time.perf_counter()]  # over the arm limit: one sentence at once, nobody waits
+        huge = client.post("/v1/experiments", json={"name": "huge", "arms": [f"ad-{i}" for i in range(10_000)],
+                                                   "strategy": "thompson"})
+        assert huge.status_code == 422 and "the limit is 1,000" in huge.json()["error"], huge.text
+        phases["huge"].append(time.perf_counter())
         phases["show"] = [time.perf_counter()]
         shown = client.get("/v1/experiments/second")
         phases["show"].append(time.perf_counter())

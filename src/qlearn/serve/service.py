@@ -37,6 +37,7 @@ from qlearn.serve.learner import BUCKETS, Learner, precompile_elsewhere, settle_
 from qlearn.serve.schema import migrate
 
 MAX_BATCH = 2048
+LARGE_BATCH = 64  # decisions in one request that a micro-batch handles after the rest of its work
 KEY_CACHE_SECONDS = 0.5  # a key revoked by another process is refused within this (by this one at once)
 KEY_CACHE_SIZE = 4096  # known keys remembered, least recently used dropped first; unknown ones never
 MIN_PROPENSITY = 5e-4  # a Monte Carlo probability of 0 for an arm that was drawn (half of 1 in 1,000 draws)
@@ -293,6 +294,16 @@ class Service:
 
     # -- the batch (database thread) --------------------------------------------------------------
     def _handle(self, items: list[Work]) -> None:
+        """Handle a micro-batch: its small work first, committed and answered, then any large
+        batch of decisions (over LARGE_BATCH), so a lone decision queued beside another client's
+        1,000 waits for one commit, not for their draws and rows too."""
+        large = {id(w) for w in items if w.kind == "decide" and len(w.payload[1]) > LARGE_BATCH}
+        if large and len(large) < len(items):
+            self._handle_group([w for w in items if id(w) not in large])
+            items = [w for w in items if id(w) in large]
+        self._handle_group(items)
+
+    def _handle_group(self, items: list[Work]) -> None:
         batch = [w for w in items if w.kind in ("decide", "reward")]
         calls = [w for w in items if w.kind == "call"]
         if batch:
