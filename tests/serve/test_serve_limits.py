@@ -7,6 +7,8 @@ from __future__ import annotations
 import socket
 import time
 
+import pytest
+
 from serve_helpers import Server, make_key
 from test_api import error_of
 
@@ -73,3 +75,41 @@ def test_idle_and_slowloris_connections_are_closed_and_others_served(tmp_path):
             connection.close()
     finally:
         server.terminate()
+
+
+def rss_bytes(pid: int) -> int:
+    """The resident memory of process `pid` (Linux's /proc)."""
+    with open(f"/proc/{pid}/status") as status:
+        return next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmRSS:"))
+
+
+@pytest.mark.slow
+def test_random_unknown_keys_leave_nothing_behind(tmp_path):
+    """Each request with an unknown key used to leave about 280 bytes for good (1.4 MB per 5,000):
+    unknown keys are never cached now. `benchmarks/serve_load.py --unknown-keys 50000` is the full
+    measurement (the issue's target: under 5 MB for 50,000)."""
+    import concurrent.futures
+    import secrets
+
+    import httpx
+
+    db = str(tmp_path / "serve.sqlite")
+    make_key(db, "admin")
+    server = Server(db)
+
+    def refused(count: int) -> set[int]:
+        with httpx.Client(base_url=server.url, timeout=30) as client:
+            return {client.post("/v1/experiments/x/decisions", json={},
+                                headers={"Authorization": f"Bearer qlk_{secrets.token_hex(16)}"}).status_code
+                    for _ in range(count)}
+
+    try:
+        with concurrent.futures.ThreadPoolExecutor(8) as pool:
+            assert set().union(*pool.map(refused, [125] * 8)) == {401}  # warm: pools and caches filled
+            before = rss_bytes(server.process.pid)
+            assert set().union(*pool.map(refused, [1000] * 8)) == {401}
+            after = rss_bytes(server.process.pid)
+    finally:
+        server.terminate()
+    print(f"8,000 unknown keys: RSS {before / 2**20:.1f} -> {after / 2**20:.1f} MiB")
+    assert after - before < 2**20, (before, after)
