@@ -85,7 +85,7 @@ def rss_bytes(pid: int) -> int:
 
 @pytest.mark.slow
 def test_random_unknown_keys_leave_nothing_behind(tmp_path):
-    """Each request with an unknown key used to leave about 280 bytes for good (1.4 MB per 5,000):
+    """Each request with an unknown key used to leave about 280 bytes for good (2.2 MB per 8,000):
     unknown keys are never cached now. `benchmarks/serve_load.py --unknown-keys 50000` is the full
     measurement (the issue's target: under 5 MB for 50,000)."""
     import concurrent.futures
