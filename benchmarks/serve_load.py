@@ -2,6 +2,7 @@
 
     python benchmarks/serve_load.py [--seconds 10] [--connections 64] [--repeats 3] [--quick] [--json]
     python benchmarks/serve_load.py --unknown-keys 50000   # the server's memory under random unknown keys
+    python benchmarks/serve_load.py --restart-postgresql    # PostgreSQL restarted under the load
 
 Three servers, all started first, on the same stack (FastAPI on uvicorn, one process each):
 (a) a bare endpoint answering both routes with a constant JSON (the HTTP stack's ceiling here),
@@ -47,6 +48,28 @@ request = function()
   end
   local slot = %(offset)d + tid * %(pool)d + (counter / 2) %% %(pool)d
   return wrk.format("POST", "/v1/decisions/pre-" .. slot .. "/reward", headers, '{"value":' .. (slot %% 3 == 0 and 1 or 0) .. '}')
+end
+"""
+# Appended for --restart-postgresql: every answer counted by status (and the rewards learned),
+# printed by done() as one line of JSON that the benchmark reads.
+STATUS_LUA = r"""
+local all_threads = {}
+local base_setup = setup
+function setup(thread) base_setup(thread); table.insert(all_threads, thread) end
+statuses = {}
+response = function(status, headers, body)
+  local key = tostring(status)
+  if status == 200 and string.find(body, '"learned":true', 1, true) then key = "200 reward learned" end
+  statuses[key] = (statuses[key] or 0) + 1
+end
+function done(summary, latency, requests)
+  local total = {}
+  for _, thread in ipairs(all_threads) do
+    for key, count in pairs(thread:get("statuses")) do total[key] = (total[key] or 0) + count end
+  end
+  local parts = {}
+  for key, count in pairs(total) do table.insert(parts, string.format('"%s": %d', key, count)) end
+  io.write("STATUSES {" .. table.concat(parts, ", ") .. "}\n")
 end
 """
 # Every request a fresh random key that no server knows: each is refused 401 and must leave nothing behind.
@@ -119,9 +142,11 @@ def parse_wrk(text: str) -> dict:
     return {"requests_per_second": rps, "p50_ms": p50, "p99_ms": p99, "errors": errors}
 
 
-def run_wrk(url, key, experiment, pool, seconds, connections, threads, run: int = 0) -> dict:
-    """One wrk run; run k rewards the k-th share of the pre-made decisions and decides fresh ids."""
+def run_wrk(url, key, experiment, pool, seconds, connections, threads, run: int = 0, statuses: bool = False) -> dict:
+    """One wrk run; run k rewards the k-th share of the pre-made decisions and decides fresh ids;
+    with `statuses`, the answers counted by status too."""
     script = LUA % {"key": key, "experiment": experiment, "pool": pool, "run": run, "offset": run * pool * threads}
+    script += STATUS_LUA if statuses else ""
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as handle:
         handle.write(script)
     done = subprocess.run(["wrk", f"-t{threads}", f"-c{connections}", f"-d{seconds}s", "--latency", "-s", handle.name,
@@ -130,7 +155,8 @@ def run_wrk(url, key, experiment, pool, seconds, connections, threads, run: int 
     if done.returncode != 0:
         raise SystemExit(f"wrk failed: {done.stderr}")
     try:
-        return parse_wrk(done.stdout)
+        found = re.search(r"^STATUSES (\{.*\})$", done.stdout, re.M)
+        return {**parse_wrk(done.stdout), **({"statuses": json.loads(found.group(1))} if found else {})}
     except AttributeError:
         raise SystemExit(f"cannot read wrk's report:\n{done.stdout}\n{done.stderr}") from None
 
@@ -196,6 +222,8 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--unknown-keys", type=int, default=0, metavar="N",
                         help="instead: N requests with random unknown keys on SQLite; the server's memory before and after")
+    parser.add_argument("--restart-postgresql", action="store_true",
+                        help="instead: restart PostgreSQL (pg_ctl restart -m fast) in the middle of a run")
     args = parser.parse_args()
     if args.quick:
         args.seconds = 3
@@ -208,6 +236,8 @@ def main() -> None:
     env.pop("XLA_FLAGS", None)
     if args.unknown_keys:
         return unknown_keys(args, env)
+    if args.restart_postgresql:
+        return restart_postgresql(args, env)
     # Rewards use each pre-made decision once: enough of them for a run at 8,000 requests/s.
     pool = max(2000, (args.seconds + 1) * 4000 // args.threads)
     load_before = os.getloadavg()[0]
@@ -247,6 +277,41 @@ def main() -> None:
               f"{row['errors']:>8}{row['ratio_rps_to_bare']:>8.2f}{row['ratio_p99_to_bare']:>12.2f}"
               f"{row['decisions_per_second_per_core']:>18,.0f}")
     print(f"BanditDB: {BANDITDB_PER_CORE:,.0f} decisions/s per core (10,000/s on 4 cores, its own figure).")
+
+
+def restart_postgresql(args, env) -> None:
+    """A wrk run of `args.seconds` (at least 12) on PostgreSQL, restarted after a third of it:
+    the answers by status (2xx or 503, never 500), how long after PostgreSQL was back the server
+    answered a decision again, and whether every reward it acknowledged as learned is in the log."""
+    import threading
+
+    import httpx
+
+    from qlearn.serve import pgtemp
+
+    seconds = max(args.seconds, 12)
+    pool = (seconds + 1) * 4000 // args.threads
+    with pgtemp.cluster() as cluster, service(pgtemp.new_database(cluster.url), args, env, pool) as (url, admin, _):
+        result = {}
+        load = threading.Thread(target=lambda: result.update(
+            run_wrk(url, admin, "bench", pool, seconds, args.connections, args.threads, run=1, statuses=True)))
+        load.start()
+        time.sleep(seconds / 3)
+        cluster.restart()  # returns once PostgreSQL accepts connections again
+        back = time.monotonic()
+        headers = {"Authorization": f"Bearer {admin}"}
+        while httpx.post(f"{url}/v1/experiments/bench/decisions", headers=headers, json={}, timeout=30).status_code != 200:
+            time.sleep(0.05)
+        recovered = time.monotonic() - back
+        load.join()
+        shown = httpx.get(f"{url}/v1/experiments/bench", headers=headers, timeout=60).json()
+    statuses = result.get("statuses", {})
+    learned = statuses.get("200 reward learned", 0)
+    print(f"wrk {seconds} s, {args.connections} connections, PostgreSQL restarted at {seconds / 3:.0f} s: answers by "
+          f"status {statuses} (any 500: {'yes' if '500' in statuses else 'no'}); a decision answered 200 again "
+          f"{recovered:.2f} s after PostgreSQL was back; rewards acknowledged as learned {learned:,}, learned "
+          f"in the log {shown['rewards_learned']:,} (each acknowledged one is there: "
+          f"{'yes' if shown['rewards_learned'] >= learned else 'NO'})")
 
 
 def rss_mib(pid: int) -> float:
