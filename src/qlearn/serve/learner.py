@@ -2,8 +2,9 @@
 
 A `Learner` holds a strategy's state and answers two batched calls, each one compiled program:
 
-- `decide(contexts, policy)`: n arms drawn by the strategy's `select` (one key each, `vmap`ped
-  over the batch) and the [n, A] probabilities that policy gave every arm (the propensities
+- `decide(contexts, policy)`: n arms drawn by the strategy's `select` (`select_many` over n
+  copies of one state without a context: Thompson's one [n, A] posterior draw; one key per
+  context with one) and the [n, A] probabilities that policy gave every arm (the propensities
   offline evaluation needs).
 - `learned(arms, rewards, contexts)`: the state after the strategy's `update` on each reward in
   order (a `lax.scan`), returned without being kept, so the caller keeps it only once the
