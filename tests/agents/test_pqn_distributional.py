@@ -147,3 +147,4 @@ def test_pqn_takes_epochs_times_minibatches_gradient_steps_and_round_trips_its_c
     assert config.gradient_steps == 24 and config.minibatch_size == 64 * 32 // 8
     assert PQNConfig.from_dict(config.to_dict()) == config
     assert dataclasses.replace(config, epochs=2).gradient_steps == 16
+    validate_pqn(config)  # the derived gradient_steps is not a DQN option the user set

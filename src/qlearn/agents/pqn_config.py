@@ -112,7 +112,8 @@ def validate_pqn(config: PQNConfig) -> None:
                           "pick a divisor of it.")
     defaults = PQNConfig()
     for name, why in NOT_FOR_PQN.items():
-        if getattr(config, name) != getattr(defaults, name):
+        # gradient_steps is derived from epochs x minibatches (__post_init__), never set by a user.
+        if name != "gradient_steps" and getattr(config, name) != getattr(defaults, name):
             raise QlearnError(refusal(name, why))
 
 
