@@ -45,6 +45,18 @@ def wait_for_checkpoint(folder: Path, child: subprocess.Popen) -> None:
         time.sleep(0.02)
 
 
+def kill_after_first_checkpoint_and_resume(args: list[str], folder: Path) -> None:
+    """Train `args` into `folder`, SIGKILL it once its first checkpoint and run.json are on disk,
+    then `--resume` it to the end."""
+    child = qlearn(*args, "--out", str(folder))
+    wait_for_checkpoint(folder, child)
+    while not (folder / "run.json").exists():  # the checkpoint is written first, then run.json
+        time.sleep(0.01)
+    child.kill()
+    child.communicate(timeout=60)
+    finish(qlearn(args[0], "--resume", str(folder)))
+
+
 def best_eval_return(folder: Path) -> list[float]:
     return json.loads((folder / "summary.json").read_text())["best_eval_return"]
 
@@ -78,13 +90,7 @@ def test_a_dqn_interrupted_by_ctrl_c_resumes_to_the_uninterrupted_run(whole_dqn,
 @pytest.mark.slow
 def test_a_dqn_killed_after_its_first_checkpoint_resumes_to_the_uninterrupted_run(whole_dqn, tmp_path):
     folder = tmp_path / "killed"
-    child = qlearn(*DQN, "--out", str(folder))
-    wait_for_checkpoint(folder, child)
-    while not (folder / "run.json").exists():  # the checkpoint is written first, then run.json
-        time.sleep(0.01)
-    child.kill()
-    child.communicate(timeout=60)
-    finish(qlearn("CartPole-v1", "--resume", str(folder)))
+    kill_after_first_checkpoint_and_resume(DQN, folder)
     assert_same_run(folder, whole_dqn)
 
 
@@ -119,11 +125,5 @@ def test_pqn_c51_and_qr_killed_after_a_checkpoint_resume_to_the_uninterrupted_ru
     whole = tmp_path / "whole"
     finish(qlearn(*args, "--out", str(whole)))
     folder = tmp_path / "killed"
-    child = qlearn(*args, "--out", str(folder))
-    wait_for_checkpoint(folder, child)
-    while not (folder / "run.json").exists():  # the checkpoint is written first, then run.json
-        time.sleep(0.01)
-    child.kill()
-    child.communicate(timeout=60)
-    finish(qlearn("CartPole-v1", "--resume", str(folder)))
+    kill_after_first_checkpoint_and_resume(args, folder)
     assert_same_run(folder, whole)
