@@ -13,7 +13,6 @@ and run-record modules import no JAX.
 from __future__ import annotations
 
 import dataclasses
-
 import difflib
 from pathlib import Path
 from typing import Any

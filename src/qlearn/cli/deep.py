@@ -67,4 +67,3 @@ def deep_config(config, algo: str, options: dict[str, Any], train_options: dict[
         defaults = Q_NETWORK_DEFAULTS if algo == "q-network" else DEEP_DEFAULTS
     fill = {k: v for k, v in defaults.items() if k not in train_options}
     return dataclasses.replace(config, **fill, **train_options)
-
