@@ -12,6 +12,9 @@ that happen inside a phase, and any phase nested in it, are subtracted from it, 
 
 with `other` what no phase claims (building envs and agents, starting lanes). Compiling in a
 background thread overlaps the phases; the phases are then clamped at zero, never negative.
+
+`programs` is the compile table: for each program the job built, its trace, lower and compile
+seconds and where it came from (`qlearn.cache.programs`: traced, exported, or loaded from disk).
 """
 
 from __future__ import annotations
@@ -24,9 +27,13 @@ import time
 from typing import Any, Iterator
 
 from qlearn.cache import compile_stats
+from qlearn.cache.compilation import program_seconds
+from qlearn.cache.programs import program_sources
 
 PHASES = ("import", "train", "evaluate", "save")
-KEYS = ("import", "compile", "trace", "train", "evaluate", "save", "other", "total", "cache_warm")
+KEYS = ("import", "compile", "trace", "train", "evaluate", "save", "other", "total", "cache_warm", "programs")
+# Programs with less than this in all (JAX's own one-op programs) are summed into one row of the table.
+SMALL_PROGRAM_SECONDS = 0.05
 
 _lock = threading.Lock()
 _ledger = dict.fromkeys(PHASES, 0.0)
@@ -94,6 +101,7 @@ class Stopwatch:
         self.compiling = _compiling()
         stats = compile_stats()
         self.hits, self.misses = stats["cache_hits"], stats["cache_misses"]
+        self.programs = program_seconds()
 
     def timings(self) -> dict[str, Any]:
         """Seconds per phase since the start (KEYS order) and `cache_warm`.
@@ -101,7 +109,8 @@ class Stopwatch:
         compile: XLA's compile step (a cache hit's load included); trace: tracing and lowering,
         which the persistent cache cannot save; cache_warm: True when nothing had to be compiled
         afresh (every program came from the cache or was compiled already in this process),
-        False when something was, None when the job ran no JAX at all.
+        False when something was, None when the job ran no JAX at all; programs: the compile
+        table (`programs_since`).
         """
         total = self.before + time.perf_counter() - self.began
         with _lock:
@@ -113,6 +122,7 @@ class Stopwatch:
         out["other"] = max(0.0, total - sum(out.values()))
         out["total"] = total
         out["cache_warm"] = self._warm(out["compile"])
+        out["programs"] = programs_since(self.programs)
         return out
 
     def _warm(self, compile_seconds: float) -> bool | None:
@@ -126,11 +136,42 @@ class Stopwatch:
         return hits > 0 or compile_seconds == 0.0
 
 
+def programs_since(before: dict[str, dict[str, float]]) -> dict[str, dict[str, Any]]:
+    """The compile table since `before` (a `program_seconds()` snapshot), largest first:
+    `{name: {"trace", "lower", "compile", "compiles", "source"}}` with seconds, the XLA compiles
+    (or cache loads) and the program's source (`qlearn.cache.programs.program_sources`: "traced",
+    "exported", "loaded"; None for programs built outside it, JAX's own small ones)."""
+    sources = program_sources()
+    rows = {}
+    for name, row in program_seconds().items():
+        old = before.get(name, {})
+        spent = {column: row[column] - old.get(column, 0) for column in ("trace", "lower", "compile", "compiles")}
+        if any(spent.values()):
+            rows[name] = {**spent, "source": sources.get(name)}
+    return dict(sorted(rows.items(), key=lambda item: -(item[1]["trace"] + item[1]["lower"] + item[1]["compile"])))
+
+
+def program_table(programs: dict[str, dict[str, Any]]) -> str:
+    """The compile table as text: a row per program, those under SMALL_PROGRAM_SECONDS summed."""
+    columns = ("trace", "lower", "compile")
+    lines = [f"{'program':<28}{'trace':>8}{'lower':>8}{'compile':>9}  source"]
+    small = [row for row in programs.values() if sum(row[c] for c in columns) < SMALL_PROGRAM_SECONDS]
+    for name, row in programs.items():
+        if sum(row[c] for c in columns) >= SMALL_PROGRAM_SECONDS:
+            lines.append(f"{name[:27]:<28}{row['trace']:>8.2f}{row['lower']:>8.2f}{row['compile']:>9.2f}  "
+                         f"{row['source'] or '-'}")
+    if small:
+        label = f"({len(small)} small programs)"
+        trace, lower, compile_ = (sum(row[c] for row in small) for c in columns)
+        lines.append(f"{label:<28}{trace:>8.2f}{lower:>8.2f}{compile_:>9.2f}")
+    return "\n".join(lines)
+
+
 def table(timings: dict[str, Any]) -> str:
     """`timings` as a small text table (seconds and share of the total), for `--profile`."""
     total = timings.get("total") or 0.0
     lines = [f"{'phase':<9}{'seconds':>9}{'share':>8}"]
-    for name in KEYS[:-2]:
+    for name in KEYS[:-3]:
         seconds = timings.get(name)
         if seconds is not None:
             share = f"{seconds / total:.0%}" if total > 0 else "-"
@@ -138,4 +179,6 @@ def table(timings: dict[str, Any]) -> str:
     lines.append(f"{'total':<9}{total:>9.2f}")
     warm = timings.get("cache_warm")
     lines.append(f"cache {'-' if warm is None else ('warm' if warm else 'cold')}")
+    if timings.get("programs"):
+        lines += ["", program_table(timings["programs"])]
     return "\n".join(lines)

@@ -58,6 +58,10 @@ _lock = threading.Lock()
 _counts: dict[str, float] = {"requests": 0, "cache_hits": 0, "corrupt_entries": 0, "compile_seconds": 0.0,
                              "trace_seconds": 0.0, "lower_seconds": 0.0}
 _state = {"configured": False, "installed": False}
+# Seconds per program: {program name: {"trace", "lower", "compile"}} (jax.monitoring names each
+# event's function: "chunk" when traced, "jit(chunk)" when lowered and compiled).
+_programs: dict[str, dict[str, float]] = {}
+_PROGRAM_COLUMNS = {"compile_seconds": "compile", "trace_seconds": "trace", "lower_seconds": "lower"}
 
 
 def compile_stats() -> dict[str, Any]:
@@ -87,6 +91,24 @@ def compile_stats() -> dict[str, Any]:
         "cache_dir": cache_dir,
         "warm": requests > 0 and hits == requests,
     }
+
+
+def program_seconds() -> dict[str, dict[str, float]]:
+    """This process's tracing, lowering and compiling so far, per program.
+
+    Returns `{name: {"trace", "lower", "compile", "compiles"}}` in seconds (and the number of XLA
+    compiles or cache loads), one row per jitted function's name (`chunk`, `evaluation`, ...; JAX's
+    own small programs go by their primitive's name, `broadcast_in_dim`, ...).
+    """
+    with _lock:
+        return {name: dict(row) for name, row in _programs.items()}
+
+
+def program_name(fun_name: str) -> str:
+    """The program of a jax.monitoring event: `jit(chunk)` and `chunk` are both `chunk`."""
+    while fun_name.startswith("jit(") and fun_name.endswith(")"):
+        fun_name = fun_name[4:-1]
+    return fun_name
 
 
 def _write_stats(path: str) -> None:
@@ -198,11 +220,17 @@ def _on_event(event: str, **_) -> None:
             _counts["cache_hits"] += 1
 
 
-def _on_duration(event: str, duration_secs: float, **_) -> None:
+def _on_duration(event: str, duration_secs: float, fun_name: str | None = None, **_) -> None:
     name = _DURATIONS.get(event)
-    if name is not None:
-        with _lock:
-            _counts[name] += duration_secs
+    if name is None:
+        return
+    with _lock:
+        _counts[name] += duration_secs
+        if fun_name:
+            row = _programs.setdefault(program_name(fun_name), {"trace": 0.0, "lower": 0.0, "compile": 0.0,
+                                                                 "compiles": 0})
+            row[_PROGRAM_COLUMNS[name]] += duration_secs
+            row["compiles"] += name == "compile_seconds"
 
 
 def _make_safe(cache_module) -> bool:

@@ -32,8 +32,10 @@ def info_lines(data: dict) -> list[str]:
     """`qlearn.cache.info()` as the lines `qlearn cache info` prints."""
     state = "on" if data["enabled"] else f"off ({OFF_VARIABLE} is set)"
     lines = [f"Cache folder: {data['path']} ({state})",
-             f"  compiled programs: {data['compiled']['entries']} in {_size(data['compiled']['bytes'])} "
+             f"  XLA executables:   {data['compiled']['entries']} in {_size(data['compiled']['bytes'])} "
              f"({data['compiled']['path']})",
+             f"  exported programs: {data['programs']['entries']} in {_size(data['programs']['bytes'])} "
+             f"({data['programs']['path']})",
              f"  per-env values:    {data['values']['entries']} in {_size(data['values']['bytes'])} "
              f"({data['values']['path']})",
              f"  total:             {_size(data['bytes'])}"]

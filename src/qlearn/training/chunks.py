@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn.cache import programs
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
 from qlearn.training.lanes import Lane
 
@@ -120,7 +121,8 @@ def compile_chunk(env, agent, kind, episodes: int, chunk_steps: int, lanes: Lane
     # No buffer donation: the lanes of the last finished chunk must stay readable, so Ctrl-C
     # during a chunk can still save them.
     lanes = place_lanes(lanes)
-    compiled = jax.jit(chunk).lower(lanes, params, jnp.int32(1)).compile()
+    compiled = programs.compiled("chunk", chunk, (lanes, params, jnp.int32(1)),
+                                 structure=(env, agent, kind.name, episodes, chunk_steps, steps))
     return compiled, lanes
 
 
