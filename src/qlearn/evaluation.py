@@ -18,6 +18,7 @@ import numpy as np
 
 import qlearn.mdp as mdp
 from qlearn.agents.random_agent import RandomAgent
+from qlearn.cache import programs
 from qlearn.precision import q_precision
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
@@ -84,8 +85,8 @@ def _lane_rollouts(env, agent, agent_states, params, keys, episodes: int, explor
 def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_episodes: int, exact: bool):
     """One compiled program for everything an evaluation simulates or reads off the agent.
 
-    `program(agent_states [L], seed int32) -> (greedy, probs, random)`: `greedy` the lanes'
-    greedy rollouts ([L, episodes] arrays; None when `episodes` is 0), `probs` [L, S, A] each
+    `program(agent_states [L], seed int32) -> (greedy, probs, random)` (to be jitted or compiled by
+    `compile_evaluation`): `greedy` the lanes' greedy rollouts ([L, episodes] arrays; None when `episodes` is 0), `probs` [L, S, A] each
     lane's greedy policy for the exact evaluation (None unless `exact`), `random` the random
     policy's rollouts ([random_episodes] arrays; None when 0). One program instead of one per
     part (and the eager key and policy operations between them, each compiled on its own): the
@@ -105,16 +106,20 @@ def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_e
             randoms = rollouts(env, random_agent, state, params, random_key, random_episodes)
         return greedy, probs, randoms
 
-    return jax.jit(program)
+    return program
 
 
-def native_evaluation_program(env, agent, n_lanes: int, episodes: int):
-    """`evaluation_program` for a native env, with the parts `evaluate_states` asks of it: the
-    exact policies where the env's table is exact, else the random policy's rollouts (at least
-    1,000 episodes, so the baseline is not noisier than the greedy numbers it stands beside)."""
+def compile_evaluation(env, agent, agent_states, episodes: int):
+    """The compiled `evaluation_program` of a native env for lanes like `agent_states` [L], with the
+    parts `evaluate_states` asks of it: the exact policies where the env's table is exact, else the
+    random policy's rollouts (at least 1,000 episodes, so the baseline is not noisier than the
+    greedy numbers it stands beside). Kept on disk by `qlearn.cache.programs`."""
     exact_table = has_exact_table(env)
-    return evaluation_program(env, agent, env.default_params, n_lanes, episodes,
-                              0 if exact_table else max(episodes, 1000), exact_table)
+    random_episodes = 0 if exact_table else max(episodes, 1000)
+    n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
+    program = evaluation_program(env, agent, env.default_params, n_lanes, episodes, random_episodes, exact_table)
+    return programs.compiled("evaluation", program, (agent_states, np.int32(0)),
+                             structure=(env, agent, episodes, random_episodes, exact_table))
 
 
 class EvaluationInBackground:
@@ -131,16 +136,14 @@ class EvaluationInBackground:
         from concurrent.futures import ThreadPoolExecutor
 
         self.episodes = episodes
-        n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
-        program = native_evaluation_program(env, agent, n_lanes, episodes)
         pool = ThreadPoolExecutor(max_workers=1)
-        self._compiled = pool.submit(self._compile, program, agent, agent_states)
+        self._compiled = pool.submit(self._compile, env, agent, agent_states, episodes)
         pool.shutdown(wait=False)  # the thread ends with the compile; the interpreter waits for it at exit
 
     @staticmethod
-    def _compile(program, agent, agent_states):
+    def _compile(env, agent, agent_states, episodes: int):
         with q_precision(agent):  # x64 mode is per thread: a float64 table's program enters it here too
-            return program.lower(agent_states, np.int32(0)).compile()
+            return compile_evaluation(env, agent, agent_states, episodes)
 
     def __call__(self, agent_states, seed):
         compiled = self._compiled.result()
@@ -249,8 +252,9 @@ def _evaluate_states(env, agent, agent_states, *, episodes, seed, max_abs_dq, ga
         report["random"] = random_baseline(env, None, random_key, episodes)
     else:
         if program is None or program.episodes != episodes:
-            program = native_evaluation_program(env, agent, int(jax.tree.leaves(agent_states)[0].shape[0]), episodes)
-        greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, np.int32(seed)))
+            compiled = compile_evaluation(env, agent, agent_states, episodes)
+            program = lambda states, seed: compiled(states, np.int32(seed))  # noqa: E731
+        greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, seed))
         if greedy is not None:
             report.update(summarize(greedy))
         exact = exact_returns(env, agent, agent_states, probs) if exact_table else None

@@ -34,6 +34,7 @@ import numpy as np
 from flax import struct
 
 import qlearn.exploration as exploration
+from qlearn.cache import programs
 from qlearn.bandits import _sampling
 from qlearn.bandits.simulate import SimResult, check_memory, check_sizes, compiler_options, split_runs, step_keys
 from qlearn.errors import QlearnError
@@ -391,14 +392,15 @@ def simulate(env: AdClickSimulator, strategy: ContextualStrategy, horizon: int, 
                  f"simulating {strategy.name}")
     mesh = split_runs(runs)
     if mesh is None:
-        program = jax.jit(_block(env, strategy, horizon, runs, False))
+        program = _block(env, strategy, horizon, runs, False)
     else:
         from jax.sharding import PartitionSpec as P
 
         block = _block(env, strategy, horizon, runs // mesh.size, True)
-        program = jax.jit(jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()), check_vma=False))
+        program = jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()), check_vma=False)
     started = time.perf_counter()
-    compiled = program.lower(key).compile(compiler_options())
+    compiled = programs.compiled("contextual_simulation", program, (key,), compiler_options=compiler_options(),
+                                 structure=(env, strategy, horizon, runs, mesh is not None))
     compile_seconds = time.perf_counter() - started
     started = time.perf_counter()
     per_run, curve = jax.block_until_ready(compiled(key))

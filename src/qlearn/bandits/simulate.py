@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import qlearn.limits as limits
+from qlearn.cache import programs
 from qlearn.bandits import arms as arms_lib
 from qlearn.bandits import regret as regret_lib
 from qlearn.bandits.strategies import Strategy
@@ -203,17 +204,16 @@ def compile_simulation(bandit: arms_lib.Bandit, strategy: Strategy, horizon: int
     check_memory(bandit.n_arms, lambda: strategy.init(bandit.n_arms), horizon, runs, f"simulating {strategy.name}")
     mesh = split_runs(runs)
     if mesh is None:
-        block, _ = _one_block(bandit, strategy, horizon, runs)
-        program = jax.jit(block)
+        program, _ = _one_block(bandit, strategy, horizon, runs)
     else:
         from jax.sharding import PartitionSpec as P
 
         block, sharded = _one_block(bandit, strategy, horizon, runs // mesh.size)
         sharded[0] = True
-        program = jax.jit(jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()),
-                                        check_vma=False))
+        program = jax.shard_map(block, mesh=mesh, in_specs=P(), out_specs=(P("runs"), P()), check_vma=False)
     started = time.perf_counter()
-    compiled = program.lower(key).compile(compiler_options())
+    compiled = programs.compiled("bandit_simulation", program, (key,), compiler_options=compiler_options(),
+                                 structure=(bandit, strategy, horizon, runs, mesh is not None))
     return compiled, time.perf_counter() - started
 
 

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qlearn.cache import programs
 from qlearn.training.config import TrainConfig
 
 
@@ -39,10 +40,11 @@ def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
 
     episodes = config.solve_episodes
     n_lanes = jax.tree.leaves(states)[0].shape[0]
-    lane_returns = jax.jit(jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"]))
+    lane_returns = jax.vmap(lambda s, k: rollouts(env, agent, s, params, k, episodes)["return"])
     keys = jax.random.split(evaluation_key(config), n_lanes)
     pool = ThreadPoolExecutor(max_workers=1)
-    compiling = pool.submit(lambda: lane_returns.lower(states, keys).compile())
+    compiling = pool.submit(programs.compiled, "greedy_evaluations", lane_returns, (states, keys),
+                            structure=(env, agent, params, episodes))
     pool.shutdown(wait=False)  # the thread ends when the compile does
 
     def returns(states, key):

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from qlearn.cache import programs
 from qlearn.errors import QlearnError
 from qlearn.training.config import METRIC_COLUMNS, TrainConfig
 
@@ -91,8 +92,9 @@ def initial_lanes(config: TrainConfig, env, agents, kind) -> Lane:
     if numbers is not None:
         # One compile that makes the networks and the lanes of every grid point together (two
         # cost seconds more); the points' numbers are its inputs.
-        start = jax.jit(jax.vmap(lambda k, n: init_lane(env, agents[0], kind, params, k, config.episodes, numbers=n)))
-        return start(keys, numbers)
+        start = jax.vmap(lambda k, n: init_lane(env, agents[0], kind, params, k, config.episodes, numbers=n))
+        return programs.compiled("start_lanes", start, (keys, numbers),
+                                 structure=(env, agents[0], kind.name, params, config.episodes))(keys, numbers)
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
     agent_states = initial_agent_states(config, env, agents, kind)
