@@ -1,5 +1,7 @@
-"""Help, `--version`, `qlearn runs` and bad input found before work starts import no JAX, Flax,
-Optax, matplotlib or pandas: each runs in a fresh interpreter, which then lists its modules."""
+"""Help, `--version`, `qlearn runs` and bad input found before work starts import nothing heavy (JAX,
+Flax, Optax, matplotlib, pandas, numpy, scipy, Gymnasium, FastAPI, torch): each runs in a fresh
+interpreter, which then lists its modules. The commands are read off the CLI itself, so a new
+command's help is covered too."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ import typer
 from qlearn.cli import app
 from qlearn.cli.lazy import LazyCommand
 
-HEAVY = ("jax", "flax", "optax", "matplotlib", "pandas")
+HEAVY = ("jax", "flax", "optax", "matplotlib", "pandas", "numpy", "scipy", "gymnasium", "fastapi", "torch")
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import numbers
 import sys
 from typing import Any
 
-import numpy as np
 
 from qlearn.agents.algos import ALGOS, DEEP_ALGOS, EXPLORATIONS, Q_DTYPES, TABULAR_RULES, TIE_BREAKS
 from qlearn.agents.dqn_config import NUMERIC_FIELDS, DQNConfig, q_network_config
@@ -213,23 +213,24 @@ def _numbers(value) -> list[float]:
 
 
 def validate(config: TrainConfig) -> None:
-    """Refuse impossible settings with one sentence each."""
+    """Refuse impossible settings with one sentence each (numbers checked against the `numbers`
+    ABCs, which numpy's scalars join: this module imports no numpy, so `qlearn train --help` is quick)."""
     if config.algo not in ALGOS:
         raise QlearnError(f"Unknown algo {config.algo!r}; choose one of {', '.join(ALGOS)}.")
     for name in ("episodes", "seeds", "eval_episodes", "chunk_steps", "solve_episodes"):
         value = getattr(config, name)
         least = 0 if name == "eval_episodes" else 1
-        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
+        if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < least:
             raise QlearnError(f"{name} must be a whole number >= {least}, got {value!r}.")
     for name in ("alpha", "gamma", "epsilon", "epsilon_min"):
         for v in _numbers(getattr(config, name)):
-            if not isinstance(v, (int, float, np.floating)) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
+            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
                 raise QlearnError(f"{name} must be between 0 and 1, got {v!r}.")
     for v in _numbers(config.epsilon_decay):
-        if not isinstance(v, (int, float, np.floating)) or not 0.0 < v <= 1.0:
+        if not isinstance(v, numbers.Real) or not 0.0 < v <= 1.0:
             raise QlearnError(f"epsilon_decay is a factor per episode in (0, 1], got {v!r}; e.g. 0.999.")
     for v in _numbers(config.temperature):
-        if not isinstance(v, (int, float, np.floating)) or v <= 0:
+        if not isinstance(v, numbers.Real) or v <= 0:
             raise QlearnError(f"temperature must be > 0, got {v!r}.")
     if config.exploration not in EXPLORATIONS:
         raise QlearnError(f"Unknown exploration {config.exploration!r}; choose epsilon-greedy, boltzmann or greedy.")
@@ -245,7 +246,7 @@ def validate(config: TrainConfig) -> None:
                           f"drop --q-dtype, or use a tabular algo ({', '.join(TABULAR_RULES)}).")
     for name in ("steps", "eval_every"):
         value = getattr(config, name)
-        if value is not None and (not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1):
+        if value is not None and (not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1):
             raise QlearnError(f"{name} must be a whole number >= 1 (or None), got {value!r}.")
     if config.is_deep and config.exploration != "epsilon-greedy":
         raise QlearnError(f"{config.algo} explores epsilon-greedily; got exploration {config.exploration!r}.")
