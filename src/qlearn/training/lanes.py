@@ -98,8 +98,9 @@ def initial_lanes(config: TrainConfig, env, agents, kind) -> Lane:
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
     agent_states = initial_agent_states(config, env, agents, kind)
-    start = jax.jit(jax.vmap(lambda k, s: init_lane(env, agents[0], kind, params, k, config.episodes, s)))
-    return start(keys, agent_states)
+    start = jax.vmap(lambda k, s: init_lane(env, agents[0], kind, params, k, config.episodes, s))
+    return programs.compiled("start_lanes", start, (keys, agent_states),
+                             structure=(env, agents[0], kind.name, params, config.episodes))(keys, agent_states)
 
 
 def stacked_points(stack_fn, *args):
