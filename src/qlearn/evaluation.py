@@ -26,6 +26,19 @@ from qlearn.precision import q_precision
 UNLIMITED_EVAL_STEPS = 1000
 
 
+def rollout_compiler_options() -> dict:
+    """XLA options for the greedy-rollout programs (the evaluation and the evaluations during
+    training): on a CPU, LLVM's optimisation level 1 instead of XLA's default 2.
+
+    Measured on CartPole's DQN (2 loaded cores, `benchmarks/compile_options.py`): the evaluation's
+    compile took 13.3 s instead of 21.4 s and the greedy evaluations' 7.3 s instead of 19.6 s, while
+    a call ran as fast (0.066 s against 0.063 s) and returned the same bytes. The training chunk
+    keeps the default: level 1 saved it no compile time and slowed its calls. Level 0 is not used:
+    it changes the numbers.
+    """
+    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else {}
+
+
 def eval_step_limit(spec) -> int:
     """Steps an evaluation episode may take: the env's time limit, or UNLIMITED_EVAL_STEPS."""
     return spec.max_steps if spec.max_steps is not None else UNLIMITED_EVAL_STEPS
@@ -119,7 +132,8 @@ def compile_evaluation(env, agent, agent_states, episodes: int):
     n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
     program = evaluation_program(env, agent, env.default_params, n_lanes, episodes, random_episodes, exact_table)
     return programs.compiled("evaluation", program, (agent_states, np.int32(0)),
-                             structure=(env, agent, episodes, random_episodes, exact_table))
+                             structure=(env, agent, episodes, random_episodes, exact_table),
+                             compiler_options=rollout_compiler_options())
 
 
 class EvaluationInBackground:
