@@ -16,7 +16,8 @@ time the mean reaches >= 475; the seed stops there unless early stop is off. Tor
 
 Needs torch and stable-baselines3 (`pip install torch==2.13.0 stable-baselines3`).
 
-    python benchmarks/sb3_cartpole.py [--seed 0] [--quick] [--no-early-stop]   (prints one JSON object)
+    python benchmarks/sb3_cartpole.py [--seed 0] [--quick] [--no-early-stop] [--eval-every N] [--eval-episodes N]
+                                                                               (prints one JSON object)
 """
 
 from __future__ import annotations
@@ -138,12 +139,19 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="tiny budget, for a smoke test")
     parser.add_argument("--no-early-stop", action="store_true", help="train the full budget")
+    parser.add_argument("--eval-every", type=int, default=None,
+                        help="env steps between greedy evaluations (qlearn's preset interval, for a like-for-like stop)")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="greedy episodes per evaluation")
     args = parser.parse_args(argv)
     if not sb3_available():
         print("Stable-Baselines3 (with torch) is not installed: `pip install torch==2.13.0 stable-baselines3`.",
               file=sys.stderr)
         return 2
-    size = SB3_SIZES["quick" if args.quick else "full"]
+    size = dict(SB3_SIZES["quick" if args.quick else "full"])
+    if args.eval_every is not None:
+        size["sb3_eval_every"] = args.eval_every
+    if args.eval_episodes is not None:
+        size["eval_episodes"] = args.eval_episodes
     print(json.dumps(sb3_run(args.seed, size, early_stop=not args.no_early_stop)))
     return 0
 
