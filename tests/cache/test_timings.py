@@ -13,7 +13,7 @@ import pytest
 from qlearn import timings
 from tests.cache.test_compilation_cache import ROOT, _env
 
-KEYS = {"import", "compile", "trace", "train", "evaluate", "save", "other", "total", "cache_warm"}
+KEYS = {"import", "compile", "trace", "train", "evaluate", "save", "other", "total", "cache_warm", "programs"}
 
 
 def test_phases_are_exclusive_and_add_up_to_the_total():
@@ -29,7 +29,7 @@ def test_phases_are_exclusive_and_add_up_to_the_total():
     assert 0.1 <= spent["save"] < 0.2
     assert 0.05 <= spent["evaluate"] < 0.1  # 0.35 s would mean the nested ones counted twice
     assert spent["train"] == pytest.approx(0.2)
-    parts = sum(spent[k] for k in KEYS - {"total", "cache_warm"})
+    parts = sum(spent[k] for k in KEYS - {"total", "cache_warm", "programs"})
     assert parts == pytest.approx(spent["total"], abs=1e-6) or spent["other"] == 0.0
 
 

@@ -109,11 +109,14 @@ def test_no_cache_stores_no_values(cache_dir, monkeypatch):
 
 
 def fill(cache_dir: Path) -> None:
-    """Two fake compiled entries (one with JAX's atime file), one value entry, and a user's own file."""
+    """Two fake compiled entries (one with JAX's atime file), one exported program, one value entry,
+    and a user's own file."""
     (cache_dir / "xla").mkdir(parents=True)
     (cache_dir / "xla" / "jit_a-1-cache").write_bytes(b"x" * 1000)
     (cache_dir / "xla" / "jit_b-2-cache").write_bytes(b"x" * 500)
     (cache_dir / "xla" / "jit_b-2-atime").write_bytes(b"t" * 8)
+    (cache_dir / "programs").mkdir()
+    (cache_dir / "programs" / "chunk-abc.jaxexport").write_bytes(b"p" * 300)
     (cache_dir / "values").mkdir()
     (cache_dir / "values" / "optimum-Taxi-v4-abc.npz").write_bytes(b"v" * 100)
     (cache_dir / "notes.txt").write_text("mine")
@@ -126,17 +129,18 @@ def test_cache_info_reports_where_and_how_big(cache_dir):
     data = json.loads(result.output)
     assert data["path"] == str(cache_dir) and data["enabled"] is True
     assert data["compiled"] == {"path": str(cache_dir / "xla"), "entries": 2, "bytes": 1508}
+    assert data["programs"] == {"path": str(cache_dir / "programs"), "entries": 1, "bytes": 300}
     assert data["values"] == {"path": str(cache_dir / "values"), "entries": 1, "bytes": 100}
-    assert data["entries"] == 3 and data["bytes"] == 1608
+    assert data["entries"] == 4 and data["bytes"] == 1908
     text = CliRunner().invoke(cache_app, ["info"]).output
-    assert str(cache_dir) in text and "(on)" in text and "1.6 kB" in text
+    assert str(cache_dir) in text and "(on)" in text and "1.9 kB" in text and "exported programs: 1" in text
 
 
 def test_cache_clear_removes_only_the_caches_files(cache_dir):
     fill(cache_dir)
     result = CliRunner().invoke(cache_app, ["clear", "--json"])
     assert result.exit_code == 0, result.output
-    assert json.loads(result.output) == {"path": str(cache_dir), "removed_entries": 3, "removed_bytes": 1608}
+    assert json.loads(result.output) == {"path": str(cache_dir), "removed_entries": 4, "removed_bytes": 1908}
     assert sorted(p.name for p in cache_dir.iterdir()) == ["notes.txt"]
     assert folder.info()["entries"] == 0
     again = CliRunner().invoke(cache_app, ["clear"])

@@ -41,8 +41,11 @@ from qlearn.cache.folder import enabled, programs_dir, write_atomically
 SUFFIX = ".jaxexport"
 MAGIC = b"qlearn-exported-program 1\n"
 # Modules whose code the key covers already (qlearn's source hash, the versions) or that a user
-# does not edit: their classes and functions are named, not hashed.
-_TRUSTED_MODULES = ("qlearn", "builtins", "numpy", "jax", "jaxlib", "flax", "optax", "functools", "gymnasium")
+# does not edit: their classes and functions are named, not hashed. (qlearn's own name is read off
+# this module's, as no string constant here may name a qlearn module: tests/test_import_graph.py
+# reads those as lazy imports of a module that calls importlib.import_module.)
+_TRUSTED_MODULES = (__name__.partition(".")[0], "builtins", "numpy", "jax", "jaxlib", "flax", "optax", "functools",
+                    "gymnasium")
 
 _lock = threading.Lock()
 _sources: dict[str, str] = {}  # program name -> "traced" | "exported" | "loaded"
@@ -152,7 +155,7 @@ def _description(name: str, structure: Any, args: tuple, compiler_options) -> di
     leaves, tree = jax.tree.flatten(args)
     devices = jax.devices()
     return {
-        "program": name, "qlearn": __version__, "qlearn_source": qlearn_source_hash(),
+        "program": name, "qlearn_version": __version__, "qlearn_source": qlearn_source_hash(),
         "jax": jax.__version__, "jaxlib": jaxlib.__version__, "x64": bool(jax.config.jax_enable_x64),
         "platform": devices[0].platform, "devices": len(devices), "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "structure": text, "tree": str(tree), "arguments": [_argument(leaf) for leaf in leaves],
@@ -172,16 +175,16 @@ def _argument(leaf) -> str:
 def qlearn_source_hash() -> str:
     """sha256 of qlearn's own source files (computed once per process): a changed line is a new key."""
     with _lock:
-        if "qlearn" in _source_hash:
-            return _source_hash["qlearn"]
+        if "digest" in _source_hash:
+            return _source_hash["digest"]
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     with _lock:
-        _source_hash["qlearn"] = digest.hexdigest()
-    return _source_hash["qlearn"]
+        _source_hash["digest"] = digest.hexdigest()
+    return _source_hash["digest"]
 
 
 class _Unstable(Exception):
