@@ -99,19 +99,37 @@ def compiled(name: str, fun: Callable, args: tuple, structure: Any = None,
     key = hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()[:32]
     path = programs_dir() / f"{name}-{key}{SUFFIX}"
     exported = _read(path, described, args)
-    source = "loaded"
-    if exported is None:
+    if exported is not None:
         try:
-            exported = jax.export.export(jax.jit(traced))(*args)
-            nodes = register_nodes(exported.in_tree) + register_nodes(exported.out_tree)
-            payload = exported.serialize()
-        except Exception:  # not serialisable (a host callback, an effect): compile it the plain way
-            _note(name, "traced")
-            return jax.jit(traced).lower(*args).compile(compiler_options)
-        _write(path, described, payload, sorted(set(nodes)))
-        source = "exported"
-    _note(name, source)
+            program = _compile_exported(name, exported, args, compiler_options)
+            _note(name, "loaded")
+            return program
+        except Exception:  # read back whole, yet it does not compile for these arguments: rebuild it
+            _forget(path)
+    try:
+        exported = jax.export.export(jax.jit(traced))(*args)
+        nodes = register_nodes(exported.in_tree) + register_nodes(exported.out_tree)
+        payload = exported.serialize()
+    except Exception:  # not serialisable (a host callback, an effect): compile it the plain way
+        _note(name, "traced")
+        return jax.jit(traced).lower(*args).compile(compiler_options)
+    _write(path, described, payload, sorted(set(nodes)))
+    _note(name, "exported")
+    return _compile_exported(name, exported, args, compiler_options)
+
+
+def _compile_exported(name: str, exported, args: tuple, compiler_options):
+    """An exported program compiled for `args` (its XLA compile from the compilation cache, if there)."""
+    import jax
+
     return jax.jit(_named(name, exported.call)).lower(*args).compile(compiler_options)
+
+
+def _forget(path: Path) -> None:
+    """Delete a bad entry (counted in `rebuilt_entries`)."""
+    with _lock:
+        _rebuilt["entries"] += 1
+    path.unlink(missing_ok=True)
 
 
 def _counting(name: str, fun: Callable) -> Callable:
@@ -296,16 +314,16 @@ def _node_classes(tree):
 def _register(cls: type) -> None:
     import jax
 
-    with _lock:
+    name = f"qlearn-node:{cls.__module__}:{cls.__qualname__}"
+    with _lock:  # held while registering: a program compiling in another thread waits for it
         if cls in _registered:
             return
+        if issubclass(cls, tuple) and hasattr(cls, "_fields"):
+            jax.export.register_namedtuple_serialization(cls, serialized_name=name)
+        else:
+            jax.export.register_pytree_node_serialization(cls, serialized_name=name, serialize_auxdata=_auxdata_bytes,
+                                                          deserialize_auxdata=_auxdata_value)
         _registered.add(cls)
-    name = f"qlearn-node:{cls.__module__}:{cls.__qualname__}"
-    if issubclass(cls, tuple) and hasattr(cls, "_fields"):
-        jax.export.register_namedtuple_serialization(cls, serialized_name=name)
-    else:
-        jax.export.register_pytree_node_serialization(cls, serialized_name=name, serialize_auxdata=_auxdata_bytes,
-                                                      deserialize_auxdata=_auxdata_value)
 
 
 def _auxdata_bytes(auxdata) -> bytes:
@@ -358,9 +376,7 @@ def _read(path: Path, described: dict[str, Any], args: tuple):
             raise ValueError("the stored program's arguments differ")
         return exported
     except Exception:  # truncated, altered, another version's, or for other arguments: rebuild it
-        with _lock:
-            _rebuilt["entries"] += 1
-        path.unlink(missing_ok=True)
+        _forget(path)
         return None
 
 
