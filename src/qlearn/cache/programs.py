@@ -168,7 +168,7 @@ def _description(name: str, structure: Any, args: tuple, compiler_options) -> di
 
     try:
         text = fingerprint(structure)
-    except (_Unstable, RecursionError):
+    except Exception:  # _Unstable, or a value that cannot be read (a typed key array, a deep graph)
         return None
     leaves, tree = jax.tree.flatten(args)
     devices = jax.devices()
