@@ -98,12 +98,13 @@ def _lane_rollouts(env, agent, agent_states, params, keys, episodes: int, explor
 def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_episodes: int, exact: bool):
     """One compiled program for everything an evaluation simulates or reads off the agent.
 
-    `program(agent_states [L], seed int32) -> (greedy, probs, random)` (to be jitted or compiled by
-    `compile_evaluation`): `greedy` the lanes' greedy rollouts ([L, episodes] arrays; None when `episodes` is 0), `probs` [L, S, A] each
-    lane's greedy policy for the exact evaluation (None unless `exact`), `random` the random
-    policy's rollouts ([random_episodes] arrays; None when 0). One program instead of one per
-    part (and the eager key and policy operations between them, each compiled on its own): the
-    keys are made inside it, exactly as `evaluate_states` has always split them.
+    `program(agent_states [L], seed int32) -> (greedy, probs, random)` (compiled by
+    `compile_evaluation`): `greedy` the lanes' greedy rollouts ([L, episodes] arrays; None when
+    `episodes` is 0), `probs` [L, S, A] each lane's greedy policy for the exact evaluation (None
+    unless `exact`), `random` the random policy's rollouts ([random_episodes] arrays; None when 0).
+    One program instead of one per part (and the eager key and policy operations between them,
+    each compiled on its own): the keys are made inside it, exactly as `evaluate_states` has always
+    split them.
     """
     random_agent = RandomAgent()
 
