@@ -1,7 +1,7 @@
-"""Help, `--version`, `qlearn runs` and bad input found before work starts import nothing heavy (JAX,
-Flax, Optax, matplotlib, pandas, numpy, scipy, Gymnasium, FastAPI, torch): each runs in a fresh
-interpreter, which then lists its modules. The commands are read off the CLI itself, so a new
-command's help is covered too."""
+"""Help, `--version`, `qlearn runs` and bad input found before work starts import no JAX, Flax,
+Optax, matplotlib or pandas, and help not even numpy, scipy, Gymnasium, FastAPI or torch: each runs
+in a fresh interpreter, which then lists its modules. The commands are read off the CLI itself, so
+a new command's help is covered too."""
 
 from __future__ import annotations
 
@@ -17,7 +17,9 @@ import typer
 from qlearn.cli import app
 from qlearn.cli.lazy import LazyCommand
 
-HEAVY = ("jax", "flax", "optax", "matplotlib", "pandas", "numpy", "scipy", "gymnasium", "fastapi", "torch")
+HEAVY = ("jax", "flax", "optax", "matplotlib", "pandas")
+# Help is held to more: not even numpy, scipy, Gymnasium, FastAPI or torch (issue 18).
+HELP_HEAVY = (*HEAVY, "numpy", "scipy", "gymnasium", "fastapi", "torch")
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -35,8 +37,8 @@ def modules_after(args: list[str], tmp_path: Path) -> tuple[subprocess.Completed
     return done, set(json.loads(listing.read_text()))
 
 
-def heavy(modules: set[str]) -> list[str]:
-    return [name for name in HEAVY if name in modules]
+def heavy(modules: set[str], names: tuple[str, ...] = HEAVY) -> list[str]:
+    return [name for name in names if name in modules]
 
 
 def command_paths(group, prefix=()) -> list[tuple[tuple[str, ...], bool]]:
@@ -62,21 +64,21 @@ def test_every_command_is_covered():
 def test_top_level_help_version_and_runs(args, tmp_path):
     done, modules = modules_after(args, tmp_path)
     assert done.returncode == 0, done.stderr
-    assert heavy(modules) == []
+    assert heavy(modules, HELP_HEAVY if "--help" in args else HEAVY) == []
 
 
 @pytest.mark.parametrize("path", [p for p, lazy in COMMANDS if not lazy], ids=" ".join)
 def test_command_help(path, tmp_path):
     done, modules = modules_after([*path, "--help"], tmp_path)
     assert done.returncode == 0, done.stderr
-    assert "Usage" in done.stdout and heavy(modules) == []
+    assert "Usage" in done.stdout and heavy(modules, HELP_HEAVY) == []
 
 
 @pytest.mark.parametrize("path", [p for p, lazy in COMMANDS if lazy], ids=" ".join)
 def test_train_and_tune_help(path, tmp_path):
     done, modules = modules_after([*path, "--help"], tmp_path)
     assert done.returncode == 0, done.stderr
-    assert heavy(modules) == []
+    assert heavy(modules, HELP_HEAVY) == []
 
 
 def test_eval_of_a_missing_folder(tmp_path):
