@@ -86,7 +86,9 @@ def rollouts_per_lane(env, agent, agent_states, params, key: jax.Array, episodes
     """`rollouts` for each lane of a batched agent state: [L, episodes] arrays (lanes in sequence)."""
     n_lanes = jax.tree.leaves(agent_states)[0].shape[0]
     keys = jax.random.split(key, n_lanes)
-    run = jax.jit(lambda states, keys: _lane_rollouts(env, agent, states, params, keys, episodes, explore))
+    run = programs.compiled("lane_rollouts", lambda states, keys: _lane_rollouts(
+        env, agent, states, params, keys, episodes, explore), (agent_states, keys),
+        structure=(env, agent, params, episodes, explore), compiler_options=rollout_compiler_options())
     return jax.tree.map(np.asarray, run(agent_states, keys))
 
 
