@@ -18,11 +18,25 @@ import numpy as np
 
 import qlearn.mdp as mdp
 from qlearn.agents.random_agent import random_agent_for
+from qlearn.cache import programs
 from qlearn.precision import q_precision
 
 # Evaluation episodes of an env without a time limit are cut here (and count as truncated), so a
 # greedy policy that walks in circles cannot hang the evaluation.
 UNLIMITED_EVAL_STEPS = 1000
+
+
+def rollout_compiler_options() -> dict:
+    """XLA options for the greedy-rollout programs (the evaluation and the evaluations during
+    training): on a CPU, LLVM's optimisation level 1 instead of XLA's default 2.
+
+    Measured on CartPole's DQN (2 loaded cores, `benchmarks/compile_options.py`): the evaluation's
+    compile took 13.3 s instead of 21.4 s and the greedy evaluations' 7.3 s instead of 19.6 s, while
+    a call ran as fast (0.066 s against 0.063 s) and returned the same bytes. The training chunk
+    keeps the default: level 1 saved it no compile time and slowed its calls. Level 0 is not used:
+    it changes the numbers.
+    """
+    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else {}
 
 
 def eval_step_limit(spec) -> int:
@@ -75,7 +89,9 @@ def rollouts_per_lane(env, agent, agent_states, params, key: jax.Array, episodes
     """`rollouts` for each lane of a batched agent state: [L, episodes] arrays (lanes in sequence)."""
     n_lanes = jax.tree.leaves(agent_states)[0].shape[0]
     keys = jax.random.split(key, n_lanes)
-    run = jax.jit(lambda states, keys: _lane_rollouts(env, agent, states, params, keys, episodes, explore))
+    run = programs.compiled("lane_rollouts", lambda states, keys: _lane_rollouts(
+        env, agent, states, params, keys, episodes, explore), (agent_states, keys),
+        structure=(env, agent, params, episodes, explore), compiler_options=rollout_compiler_options())
     return jax.tree.map(np.asarray, run(agent_states, keys))
 
 
@@ -87,12 +103,13 @@ def _lane_rollouts(env, agent, agent_states, params, keys, episodes: int, explor
 def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_episodes: int, exact: bool):
     """One compiled program for everything an evaluation simulates or reads off the agent.
 
-    `program(agent_states [L], seed int32) -> (greedy, probs, random)`: `greedy` the lanes'
-    greedy rollouts ([L, episodes] arrays; None when `episodes` is 0), `probs` [L, S, A] each
-    lane's greedy policy for the exact evaluation (None unless `exact`), `random` the random
-    policy's rollouts ([random_episodes] arrays; None when 0). One program instead of one per
-    part (and the eager key and policy operations between them, each compiled on its own): the
-    keys are made inside it, exactly as `evaluate_states` has always split them.
+    `program(agent_states [L], seed int32) -> (greedy, probs, random)` (compiled by
+    `compile_evaluation`): `greedy` the lanes' greedy rollouts ([L, episodes] arrays; None when
+    `episodes` is 0), `probs` [L, S, A] each lane's greedy policy for the exact evaluation (None
+    unless `exact`), `random` the random policy's rollouts ([random_episodes] arrays; None when 0).
+    One program instead of one per part (and the eager key and policy operations between them,
+    each compiled on its own): the keys are made inside it, exactly as `evaluate_states` has always
+    split them.
     """
     random_agent = random_agent_for(env.spec)
 
@@ -108,16 +125,21 @@ def evaluation_program(env, agent, params, n_lanes: int, episodes: int, random_e
             randoms = rollouts(env, random_agent, state, params, random_key, random_episodes)
         return greedy, probs, randoms
 
-    return jax.jit(program)
+    return program
 
 
-def native_evaluation_program(env, agent, n_lanes: int, episodes: int):
-    """`evaluation_program` for a native env, with the parts `evaluate_states` asks of it: the
-    exact policies where the env's table is exact, else the random policy's rollouts (at least
-    1,000 episodes, so the baseline is not noisier than the greedy numbers it stands beside)."""
+def compile_evaluation(env, agent, agent_states, episodes: int):
+    """The compiled `evaluation_program` of a native env for lanes like `agent_states` [L], with the
+    parts `evaluate_states` asks of it: the exact policies where the env's table is exact, else the
+    random policy's rollouts (at least 1,000 episodes, so the baseline is not noisier than the
+    greedy numbers it stands beside). Kept on disk by `qlearn.cache.programs`."""
     exact_table = has_exact_table(env)
-    return evaluation_program(env, agent, env.default_params, n_lanes, episodes,
-                              0 if exact_table else max(episodes, 1000), exact_table)
+    random_episodes = 0 if exact_table else max(episodes, 1000)
+    n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
+    program = evaluation_program(env, agent, env.default_params, n_lanes, episodes, random_episodes, exact_table)
+    return programs.compiled("evaluation", program, (agent_states, np.int32(0)),
+                             structure=(env, agent, episodes, random_episodes, exact_table),
+                             compiler_options=rollout_compiler_options())
 
 
 class EvaluationInBackground:
@@ -134,16 +156,14 @@ class EvaluationInBackground:
         from concurrent.futures import ThreadPoolExecutor
 
         self.episodes = episodes
-        n_lanes = int(jax.tree.leaves(agent_states)[0].shape[0])
-        program = native_evaluation_program(env, agent, n_lanes, episodes)
         pool = ThreadPoolExecutor(max_workers=1)
-        self._compiled = pool.submit(self._compile, program, agent, agent_states)
+        self._compiled = pool.submit(self._compile, env, agent, agent_states, episodes)
         pool.shutdown(wait=False)  # the thread ends with the compile; the interpreter waits for it at exit
 
     @staticmethod
-    def _compile(program, agent, agent_states):
+    def _compile(env, agent, agent_states, episodes: int):
         with q_precision(agent):  # x64 mode is per thread: a float64 table's program enters it here too
-            return program.lower(agent_states, np.int32(0)).compile()
+            return compile_evaluation(env, agent, agent_states, episodes)
 
     def __call__(self, agent_states, seed):
         compiled = self._compiled.result()
@@ -252,8 +272,9 @@ def _evaluate_states(env, agent, agent_states, *, episodes, seed, max_abs_dq, ga
         report["random"] = random_baseline(env, None, random_key, episodes)
     else:
         if program is None or program.episodes != episodes:
-            program = native_evaluation_program(env, agent, int(jax.tree.leaves(agent_states)[0].shape[0]), episodes)
-        greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, np.int32(seed)))
+            compiled = compile_evaluation(env, agent, agent_states, episodes)
+            program = lambda states, seed: compiled(states, np.int32(seed))  # noqa: E731
+        greedy, probs, randoms = jax.tree.map(np.asarray, program(agent_states, seed))
         if greedy is not None:
             report.update(summarize(greedy))
         exact = exact_returns(env, agent, agent_states, probs) if exact_table else None
