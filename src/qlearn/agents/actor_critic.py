@@ -186,6 +186,7 @@ class ActorCriticAgent:
 
     # -- the protocol the training loops and evaluation use ------------------------------------------
     name = property(lambda self: self.rule)
+    skips_idle_rounds = True  # a learn round with no lane `ready` is skipped (see `deep_loop.learn_round`)
     needs_next_action = False
     tie_break = "first"
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
-from qlearn.training.lanes import Lane
+from qlearn.training.lanes import LANE_AXIS, Lane
 
 
 def make_chunk(env, agent, kind, episodes: int, chunk_steps: int, steps: int | None = None) -> Callable:
@@ -37,7 +37,7 @@ def make_chunk(env, agent, kind, episodes: int, chunk_steps: int, steps: int | N
         lane = jax.lax.fori_loop(0, blocks, lambda _, ln: run_block(ln, params), lane)
         return lane, lane_stats(start, lane.agent)
 
-    batched = jax.vmap(run_lane, in_axes=(0, None, None))
+    batched = jax.vmap(run_lane, in_axes=(0, None, None), axis_name=LANE_AXIS)
 
     def run_lanes(lanes: Lane, params, blocks=n_blocks):
         # A batch of one runs unbatched: vmapped indexing turns each table lookup into a general

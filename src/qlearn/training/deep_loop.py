@@ -25,7 +25,7 @@ import qlearn.agents.dqn as dqn_lib
 from qlearn.agents.dqn import DQNAgent
 from qlearn.envs.core import NO_TIME_LIMIT
 from qlearn.training.config import BLOCK_STEPS
-from qlearn.training.lanes import Lane, episode_bookkeeping, record_block
+from qlearn.training.lanes import LANE_AXIS, Lane, episode_bookkeeping, record_block
 
 # "No step budget": the largest int32 step counter, as for "no time limit".
 NO_STEP_LIMIT = NO_TIME_LIMIT
@@ -57,7 +57,21 @@ def learn_round(agent, state, active, update_noise=None):
     state = agent.update_target(state)
     if update_noise is None:
         return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
-    return jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), state, update_noise)[0]
+    steps = lambda s: jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), s, update_noise)[0]  # noqa: E731
+    if not getattr(agent, "skips_idle_rounds", False):
+        return steps(state)
+    # A gradient step that is not `ready` changes nothing, so a round in which no lane is ready
+    # (before `learning_starts`: half of TD3's Pendulum budget) is skipped outright.
+    return jax.lax.cond(any_lane(agent.ready(state, active)), steps, lambda s: s, state)
+
+
+def any_lane(flag: jax.Array) -> jax.Array:
+    """`flag` or-ed over the lanes vmapped along LANE_AXIS (an unbatched bool, on which `lax.cond`
+    really branches: under vmap a batched predicate runs both branches); `flag` itself outside."""
+    try:
+        return jax.lax.pmax(flag.astype(jnp.int32), LANE_AXIS) > 0
+    except NameError:  # a single lane runs unbatched (`make_chunk`)
+        return flag
 
 
 def act_uniforms(agent, noise: jax.Array, env_noise: int) -> jax.Array:

@@ -147,8 +147,18 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
         transition = env_step(run, lane_active(run, episodes, steps), n_envs, action_dtype(agent))
         obs = run.obs.reshape(n_lanes, n_envs, *run.obs.shape[1:])
         u = act_uniforms(run.rng, agent, n_lanes, n_envs)
-        run.states, actions = host_step(run.states, transition, learning, step == frequency - 1, obs, u)
+        learn_now = step == frequency - 1 and learns_now(agent, learning, run.steps_done)
+        run.states, actions = host_step(run.states, transition, learning, learn_now, obs, u)
         run.actions = flat_actions(actions)
+
+
+def learns_now(agent, learning: np.ndarray, steps_done: np.ndarray) -> bool:
+    """Whether an iteration's learn round runs: always, or for an agent that `skips_idle_rounds`
+    (a round in which no lane is `ready` changes nothing) only once a learning lane has taken
+    `learning_starts` env steps (`steps_done` [L] mirrors the agents' step counters)."""
+    if not getattr(agent, "skips_idle_rounds", False):
+        return True
+    return bool(np.any(learning & (steps_done >= agent.config.learning_starts)))
 
 
 def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:

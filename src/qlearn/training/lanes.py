@@ -16,6 +16,9 @@ from flax import struct
 from qlearn.errors import QlearnError
 from qlearn.training.config import METRIC_COLUMNS, TrainConfig
 
+# The name of the axis a chunk vmaps its lanes along (`qlearn.training.chunks.make_chunk`).
+LANE_AXIS = "vmapped_lanes"
+
 
 # -- the compiled program ------------------------------------------------------------------------
 @struct.dataclass
