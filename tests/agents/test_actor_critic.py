@@ -148,6 +148,31 @@ def filled(agent, state):
     return state
 
 
+# -- skipped learn rounds ------------------------------------------------------------------------
+def test_a_learn_round_with_no_lane_ready_is_skipped_and_changes_nothing_it_would_not():
+    from qlearn.training.deep_loop import any_lane, learn_round
+    from qlearn.training.lanes import LANE_AXIS
+
+    flags = jnp.array([False, True])
+    np.testing.assert_array_equal(jax.vmap(any_lane, axis_name=LANE_AXIS)(flags), [True, True])
+    np.testing.assert_array_equal(jax.vmap(any_lane, axis_name=LANE_AXIS)(jnp.array([False, False])), [False, False])
+    assert bool(any_lane(jnp.array(True)))  # one lane, unbatched
+    agent = tiny_agent("td3", policy_delay=1)
+    waiting = ActorCriticAgent(dataclasses.replace(agent.config, learning_starts=20, gradient_steps=2),
+                               agent.continuous, BOX, rule="td3")
+    one = filled(waiting, waiting.init(jax.random.key(0)))  # 32 steps taken: past learning_starts
+    lanes = jax.tree.map(lambda *x: jnp.stack(x), one, one.replace(step=jnp.int32(10)))  # lane 1 not yet
+    noise = jax.random.uniform(jax.random.key(1), (2, 2, waiting.update_noise_size))
+    plain = jax.vmap(lambda s, u: jax.lax.scan(lambda s, x: (waiting.update(s, True, x), None), s, u)[0])(lanes, noise)
+    skipping = jax.vmap(lambda s, u: learn_round(waiting, s, True, u), axis_name=LANE_AXIS)
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(skipping(lanes, noise))):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert int(plain.updates[0]) == 2 and int(plain.updates[1]) == 0
+    idle = lanes.replace(step=jnp.int32([10, 10]))
+    for a, b in zip(jax.tree.leaves(idle), jax.tree.leaves(skipping(idle, noise))):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
 # -- training: exact resume ----------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["td3", "sac"])
