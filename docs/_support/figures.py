@@ -13,6 +13,8 @@ import shutil
 from pathlib import Path
 
 _page: dict[str, Path] = {}
+# Small results of runs too long for the build (each page names the command that made them).
+SAVED = Path(__file__).resolve().parent / "saved"
 
 
 def set_page(site_dir: Path, dest_path: str) -> None:

@@ -7,6 +7,7 @@ stop) that logs, at step = episodes finished by the slowest lane:
     recent_mean_return  mean over lanes of the mean return of each lane's last 100 episodes
     epsilon             mean exploration rate over lanes (tabular agents)
     max_abs_dq          the largest Q-value change of any lane during the chunk
+    temperature         SAC's mean entropy temperature alpha over lanes
 
 and, at the end, `log_summary(summary)`: the config as parameters and the evaluation's numbers.
 
@@ -37,7 +38,7 @@ def chunk_metrics(result) -> dict[str, float]:
     metrics = {"episodes_done": float(np.min(result.episodes_done))}
     if np.isfinite(recent).any():
         metrics["recent_mean_return"] = float(np.nanmean(recent))
-    for name in ("epsilon", "max_abs_dq"):
+    for name in ("epsilon", "max_abs_dq", "temperature"):
         if name in last:
             metrics[name] = float(last[name])
     return metrics

@@ -149,7 +149,7 @@ def chunk_entry(stats: dict, episodes_done: np.ndarray, seconds: float) -> dict[
     """One JSON-friendly row of the chunk log (lane means, and the max of max |dQ|)."""
     entry = {"seconds": seconds, "episodes_done_min": int(episodes_done.min()),
              "episodes_done_mean": float(episodes_done.mean()), "steps": int(np.asarray(stats["step"]).sum())}
-    for name in ("epsilon", "alpha"):
+    for name in ("epsilon", "alpha", "temperature"):  # temperature: SAC's entropy weight
         if name in stats:
             entry[name] = float(np.mean(stats[name]))
     if "max_abs_dq" in stats:
