@@ -51,18 +51,19 @@ def load() -> float:
     return os.getloadavg()[0]
 
 
-def timed(run: Callable[[], object]) -> tuple[float, object, float]:
-    """(seconds, what `run` returned, the load average at its end)."""
-    started = time.perf_counter()
+def timed(run: Callable[[], object]) -> tuple[float, object, dict]:
+    """(wall seconds, what `run` returned, {"load": the load average at its end, "cpu": CPU seconds
+    of this process's threads meanwhile, less sensitive than wall time to a busy machine})."""
+    started, cpu = time.perf_counter(), time.process_time()
     out = run()
-    return time.perf_counter() - started, out, load()
+    return time.perf_counter() - started, out, {"load": load(), "cpu": time.process_time() - cpu}
 
 
 def qlearn_pendulum(algo: str, seeds: int, seed: int) -> dict:
     config = apply_preset(TrainConfig(env="Pendulum-v1", algo=algo, seeds=seeds, seed=seed), f"{algo}-pendulum")
-    seconds, result, load_after = timed(lambda: qlearn.train(config))
+    seconds, result, seen = timed(lambda: qlearn.train(config))
     report = qlearn.evaluate(result, episodes=100, seed=123)
-    return {"seconds": seconds, "load": load_after, "per_seed": np.asarray(report["per_seed_mean_return"]),
+    return {"seconds": seconds, **seen, "per_seed": np.asarray(report["per_seed_mean_return"]),
             "steps": int(np.max(result.lanes.agent.step))}
 
 
@@ -88,9 +89,9 @@ def sb3_pendulum(algo: str, net_arch: list[int] | None = None) -> dict:
     from stable_baselines3.common.evaluation import evaluate_policy
 
     model = sb3_model(algo, "Pendulum-v1", net_arch)
-    seconds, _, load_after = timed(lambda: model.learn(STEPS))
+    seconds, _, seen = timed(lambda: model.learn(STEPS))
     mean, _ = evaluate_policy(model, gymnasium.make("Pendulum-v1"), n_eval_episodes=100, deterministic=True)
-    return {"seconds": seconds, "load": load_after, "mean": float(mean)}
+    return {"seconds": seconds, **seen, "mean": float(mean)}
 
 
 def median(runs: list[dict], key: str) -> float:
@@ -104,38 +105,40 @@ def pendulum(args) -> None:
             ours.append(qlearn_pendulum(algo, args.seeds, args.seed))
             per_seed = ours[-1]["per_seed"]
             print(f"{algo} qlearn, seeds {args.seed}..{args.seed + args.seeds - 1} in one call: "
-                  f"{ours[-1]['seconds']:.1f} s (load {ours[-1]['load']:.1f}), steps per seed {ours[-1]['steps']:,} "
+                  f"{ours[-1]['seconds']:.1f} s ({ours[-1]['cpu']:.0f} s CPU, load {ours[-1]['load']:.1f}), steps per seed {ours[-1]['steps']:,} "
                   f"(<= {STEPS:,}), greedy means {np.round(per_seed, 1).tolist()}, worst {per_seed.min():.1f} "
                   f"({'every seed >= -200' if per_seed.min() >= -200 else 'NOT every seed >= -200'})", flush=True)
             if args.no_sb3:
                 continue
             zoo.append(sb3_pendulum(algo))
             small.append(sb3_pendulum(algo, SMALL))
-            print(f"{algo} SB3 (1 thread), one run: zoo nets {zoo[-1]['seconds']:.1f} s (load {zoo[-1]['load']:.1f}, "
-                  f"greedy mean {zoo[-1]['mean']:.1f}), 64-64 nets {small[-1]['seconds']:.1f} s "
-                  f"(load {small[-1]['load']:.1f}, greedy mean {small[-1]['mean']:.1f})", flush=True)
+            print(f"{algo} SB3 (1 thread), one run: zoo nets {zoo[-1]['seconds']:.1f} s ({zoo[-1]['cpu']:.0f} s CPU, "
+                  f"load {zoo[-1]['load']:.1f}, greedy mean {zoo[-1]['mean']:.1f}), 64-64 nets "
+                  f"{small[-1]['seconds']:.1f} s ({small[-1]['cpu']:.0f} s CPU, load {small[-1]['load']:.1f}, "
+                  f"greedy mean {small[-1]['mean']:.1f})", flush=True)
         if args.no_sb3:
             continue
-        mine = median(ours, "seconds")
-        for name, runs in (("zoo nets", zoo), ("64-64 nets", small)):
-            eight = median(runs, "seconds") * args.seeds
-            print(f"{algo} medians of {args.repeats}: qlearn {mine:.1f} s for {args.seeds} seeds; SB3 {name} "
-                  f"{eight / args.seeds:.1f} s x {args.seeds} = {eight:.1f} s; qlearn {eight / mine:.1f}x faster "
-                  f"(target >= 10x)", flush=True)
+        for clock in ("seconds", "cpu"):
+            mine = median(ours, clock)
+            for name, runs in (("zoo nets", zoo), ("64-64 nets", small)):
+                eight = median(runs, clock) * args.seeds
+                print(f"{algo} medians of {args.repeats}, {'wall' if clock == 'seconds' else 'CPU'} seconds: qlearn "
+                      f"{mine:.1f} for {args.seeds} seeds; SB3 {name} {eight / args.seeds:.1f} x {args.seeds} = "
+                      f"{eight:.1f}; qlearn {eight / mine:.1f}x faster (target >= 10x)", flush=True)
 
 
 def qlearn_cheetah(steps: int, learning_starts: int) -> dict:
     config = apply_preset(TrainConfig(env="HalfCheetah-v5", algo="sac", seeds=1), "sac-halfcheetah")
     config = dataclasses.replace(config, steps=steps, eval_every=None,
                                  dqn=dataclasses.replace(config.dqn, learning_starts=learning_starts))
-    seconds, _, load_after = timed(lambda: qlearn.train(config))
-    return {"seconds": seconds, "load": load_after, "rate": steps / seconds}
+    seconds, _, seen = timed(lambda: qlearn.train(config))
+    return {"seconds": seconds, **seen, "rate": steps / seconds}
 
 
 def sb3_cheetah(steps: int, learning_starts: int) -> dict:
     model = sb3_model("sac", "HalfCheetah-v5", learning_starts=learning_starts)
-    seconds, _, load_after = timed(lambda: model.learn(steps))
-    return {"seconds": seconds, "load": load_after, "rate": steps / seconds}
+    seconds, _, seen = timed(lambda: model.learn(steps))
+    return {"seconds": seconds, **seen, "rate": steps / seconds}
 
 
 def raw_cheetah(steps: int) -> dict:
@@ -151,8 +154,8 @@ def raw_cheetah(steps: int) -> dict:
             if terminated or truncated:
                 env.reset()
 
-    seconds, _, load_after = timed(run)
-    return {"seconds": seconds, "load": load_after, "rate": steps / seconds}
+    seconds, _, seen = timed(run)
+    return {"seconds": seconds, **seen, "rate": steps / seconds}
 
 
 def halfcheetah(args) -> None:
@@ -163,13 +166,17 @@ def halfcheetah(args) -> None:
             runs["sb3"].append(sb3_cheetah(args.steps, args.learning_starts))
         runs["qlearn, learning off"].append(qlearn_cheetah(args.steps, args.steps))
         runs["raw env"].append(raw_cheetah(args.steps))
-        print(f"repeat {repeat + 1}: " + ", ".join(f"{name} {r[-1]['rate']:.0f} steps/s (load {r[-1]['load']:.1f})"
+        print(f"repeat {repeat + 1}: " + ", ".join(f"{name} {r[-1]['rate']:.0f} steps/s ({r[-1]['cpu']:.0f} s CPU, "
+                                                f"load {r[-1]['load']:.1f})"
                                                 for name, r in runs.items() if r), flush=True)
     rates = {name: median(r, "rate") for name, r in runs.items() if r}
+    per_cpu = {name: args.steps / median(r, "cpu") for name, r in runs.items() if r}
     print(f"SAC on HalfCheetah-v5, {args.steps:,} env steps, learning from step {args.learning_starts:,}, one seed, "
-          f"medians of {args.repeats}: " + ", ".join(f"{name} {rate:.0f} steps/s" for name, rate in rates.items()))
+          f"medians of {args.repeats}: " + ", ".join(f"{name} {rates[name]:.0f} steps/s ({per_cpu[name]:.0f} per CPU "
+                                                    "second)" for name in rates))
     if "sb3" in rates:
-        print(f"qlearn is {rates['qlearn'] / rates['sb3']:.2f}x SB3's steps/s (target >= 2x)")
+        print(f"qlearn is {rates['qlearn'] / rates['sb3']:.2f}x SB3's steps/s, {per_cpu['qlearn'] / per_cpu['sb3']:.2f}x "
+              "per CPU second (target >= 2x)")
 
 
 def main() -> None:
