@@ -16,7 +16,7 @@ import numpy as np
 
 from qlearn.cache import programs
 from qlearn.training.config import BLOCK_STEPS, TrainConfig
-from qlearn.training.lanes import Lane
+from qlearn.training.lanes import LANE_AXIS, Lane
 
 
 def make_chunk(env, agent, kind, episodes: int, chunk_steps: int, steps: int | None = None) -> Callable:
@@ -38,7 +38,7 @@ def make_chunk(env, agent, kind, episodes: int, chunk_steps: int, steps: int | N
         lane = jax.lax.fori_loop(0, blocks, lambda _, ln: run_block(ln, params), lane)
         return lane, lane_stats(start, lane.agent)
 
-    batched = jax.vmap(run_lane, in_axes=(0, None, None))
+    batched = jax.vmap(run_lane, in_axes=(0, None, None), axis_name=LANE_AXIS)
 
     def run_lanes(lanes: Lane, params, blocks=n_blocks):
         # A batch of one runs unbatched: vmapped indexing turns each table lookup into a general
@@ -151,7 +151,7 @@ def chunk_entry(stats: dict, episodes_done: np.ndarray, seconds: float) -> dict[
     """One JSON-friendly row of the chunk log (lane means, and the max of max |dQ|)."""
     entry = {"seconds": seconds, "episodes_done_min": int(episodes_done.min()),
              "episodes_done_mean": float(episodes_done.mean()), "steps": int(np.asarray(stats["step"]).sum())}
-    for name in ("epsilon", "alpha"):
+    for name in ("epsilon", "alpha", "temperature"):  # temperature: SAC's entropy weight
         if name in stats:
             entry[name] = float(np.mean(stats[name]))
     if "max_abs_dq" in stats:

@@ -17,6 +17,9 @@ from qlearn.cache import programs
 from qlearn.errors import QlearnError
 from qlearn.training.config import METRIC_COLUMNS, TrainConfig
 
+# The name of the axis a chunk vmaps its lanes along (`qlearn.training.chunks.make_chunk`).
+LANE_AXIS = "vmapped_lanes"
+
 
 # -- the compiled program ------------------------------------------------------------------------
 @struct.dataclass
