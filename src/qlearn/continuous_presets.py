@@ -14,8 +14,9 @@ from __future__ import annotations
 _PENDULUM_TRAIN = {"gamma": 0.98, "steps": 20_000, "episodes": 100, "eval_every": 2000, "target_return": -200.0}
 _SMALL = "64-64 instead of the zoo's 400-300 (TD3) and 256-256 (SAC): Pendulum needs no more, at a tenth of the compute"
 # MuJoCo: the zoo's mujoco defaults (1M steps, 10,000 random steps first), SB3's defaults else.
+# 10 greedy episodes after training, not TrainConfig's 1,000: each is 1,000 steps of Python env.
 _MUJOCO_TRAIN = {"gamma": 0.99, "steps": 1_000_000, "episodes": 1_000_000, "eval_every": 10_000,
-                 "solve_episodes": 10}
+                 "solve_episodes": 10, "eval_episodes": 10}
 
 CONTINUOUS_PRESETS = {
     "td3-pendulum": {
