@@ -15,6 +15,7 @@ from qlearn.agents.dqn import DQNConfig
 from qlearn.cli import _api, app
 from qlearn.cli import train as train_cli
 from qlearn.cli import tune as tune_cli
+from qlearn.cli.deep import CONTINUOUS_PANEL, PANEL, PQN_PANEL, WRAPPERS_PANEL
 from qlearn.cli.options import field_docs
 from qlearn.training import TrainConfig
 
@@ -130,7 +131,8 @@ def test_a_book_preset_works_with_every_algo_it_names_and_refuses_others_in_one_
 
 def test_help_keeps_the_panels_and_shows_defaults_in_parentheses():
     shown = runner.invoke(app, ["train", "--help"], env={"COLUMNS": "200"})
-    assert "Deep Q-learning (--algo q-network / dqn)" in shown.output and "Environment wrappers" in shown.output
+    for panel in (PANEL, PQN_PANEL, CONTINUOUS_PANEL, WRAPPERS_PANEL):
+        assert panel in shown.output, panel
     assert "(default 0.9; dqn 0.99)" in shown.output and "(default 64,64)" in shown.output
     assert "--per" in shown.output and "--no-double" in shown.output and "qlearn[track]" in shown.output
 
