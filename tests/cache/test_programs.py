@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from qlearn.cache import programs
-from qlearn.cache.folder import info
 from tests.cache.test_compilation_cache import ROOT, _env
 
 # A run through every program a native tabular run compiles: lanes, chunk, evaluation. It prints
@@ -49,7 +48,8 @@ def test_a_warm_run_traces_nothing_and_saves_the_same_bytes(tmp_path):
     # The compile table: the chunk's tracing is where the cold run spent it, and a warm one did not.
     assert cold["programs"]["chunk"]["source"] == "exported" and warm["programs"]["chunk"]["source"] == "loaded"
     assert warm["programs"]["chunk"]["trace"] < cold["programs"]["chunk"]["trace"]
-    assert info()["programs"]["entries"] == 0  # this process's own cache folder is not the runs'
+    # The runs stored their three programs in their own folder (not the suite's, which every test
+    # shares and fills).
     listed = subprocess.run([sys.executable, "-m", "qlearn.cli", "cache", "info", "--json"],
                             env=_env(tmp_path / "cache"), cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert json.loads(listed.stdout)["programs"]["entries"] == 3
