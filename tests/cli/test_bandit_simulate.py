@@ -121,6 +121,6 @@ def test_the_table_fits_80_columns_without_cutting_a_cell(tmp_path):
     assert done.returncode == 0, done.stderr
     table = done.stdout
     assert "…" not in table and max(map(len, table.splitlines())) <= 80, table
-    rows = {line.split()[0]: line.split() for line in table.splitlines() if line.split()[:1] in (["thompson"], ["ucb1"],
-                                                                                                  ["epsilon-greedy"])}
-    assert set(rows) == {"thompson", "ucb1", "epsilon-greedy"} and all(len(row) == 8 for row in rows.values())
+    strategies = {"thompson", "ucb1", "epsilon-greedy"}
+    rows = {words[0]: words for words in map(str.split, table.splitlines()) if words and words[0] in strategies}
+    assert set(rows) == strategies and all(len(row) == 8 for row in rows.values())
