@@ -246,7 +246,7 @@ def test_command_eval(algo, name, command_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo,name", command_cells("resume"))
+@pytest.mark.parametrize("algo,name", command_pairs("resume"))  # trains its own stopped run
 def test_command_resume_after_a_stop(algo, name, tmp_path):
     folder = stopped_run(algo, name, tmp_path / "stopped")
     done = qlearn_command("train", FAMILIES[name].env, "--resume", folder, "--json")
