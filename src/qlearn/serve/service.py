@@ -93,7 +93,11 @@ class Service:
         self.db: Database | None = None
         self.outage: str | None = None  # why the database is unusable now, None while it is connected
         self._started = False  # past start-up: new experiments warm on the worker, not here
+        # Two warming threads: one compiles each experiment's smallest size (what its creation and
+        # its first requests wait for), the other the larger sizes after it. On one thread a new
+        # experiment would wait behind every larger size of the experiments made before it.
         self._warmer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-warm")
+        self._filler = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-warm-more")
         self._warming: dict[int, concurrent.futures.Future] = {}
         # Statistics (posterior draws, intervals) of GET /v1/experiments/{name}, off the database thread.
         self.stats_pool = concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="qlearn-serve-stats")
@@ -115,18 +119,25 @@ class Service:
         if self._thread is not None and self._thread.is_alive():
             self.queue.put(None)
             self._thread.join(timeout=30)
-        for pool in (self._warmer, self.stats_pool, self._propensities):
+        for pool in (self._warmer, self._filler, self.stats_pool, self._propensities):
             pool.shutdown(wait=False, cancel_futures=True)
 
     # -- warming (a worker thread) ----------------------------------------------------------------
     def warm_later(self, runtime: Runtime) -> concurrent.futures.Future:
-        """Compile the runtime's programs on the warming thread (once): the future is done when the
-        smallest padded size is ready and it can serve; the larger sizes follow on the same thread."""
+        """Compile the runtime's programs on the warming threads (once): the future is done when the
+        smallest padded size is ready and it can serve; the larger sizes follow on the second thread,
+        so no experiment's first size waits for another's larger ones."""
         future = self._warming.get(runtime.id)
         if future is None:
             future = self._warming[runtime.id] = self._warmer.submit(self._warm, runtime, BUCKETS[:1])
-            self._warmer.submit(self._warm, runtime, BUCKETS[1:])
+            future.add_done_callback(lambda _: self._warm_more(runtime))
         return future
+
+    def _warm_more(self, runtime: Runtime) -> None:
+        try:
+            self._filler.submit(self._warm, runtime, BUCKETS[1:])
+        except RuntimeError:  # shut down meanwhile: the server is stopping
+            pass
 
     @staticmethod
     def _warm(runtime: Runtime, sizes: tuple[int, ...]) -> None:
