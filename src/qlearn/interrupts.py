@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 from pathlib import Path
 from typing import Callable, Iterator
@@ -85,6 +86,7 @@ class CtrlC:
     def __init__(self, write: Callable[[str], None] = _to_stderr, exiting: bool = False):
         self.presses, self.exiting = 0, exiting
         self._write, self._saving, self._noted, self._previous = write, False, False, None
+        self._previous_hook = None
 
     @property
     def stop_requested(self) -> bool:
@@ -93,6 +95,7 @@ class CtrlC:
     def __enter__(self) -> "CtrlC":
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._on_press)
+            self._previous_hook, sys.unraisablehook = sys.unraisablehook, self._unraisable
         return self
 
     def __exit__(self, *exc) -> None:
@@ -102,6 +105,16 @@ class CtrlC:
             previous = signal.default_int_handler if stale else self._previous
             signal.signal(signal.SIGINT, signal.SIG_IGN if ignoring else previous)
             self._previous = None
+        if self._previous_hook is not None:
+            sys.unraisablehook, self._previous_hook = self._previous_hook, None
+
+    def _unraisable(self, unraisable) -> None:
+        # A press's KeyboardInterrupt can land in a callback Python cannot raise from (JAX's
+        # `_xla_gc_callback` during a compile), which would print "Exception ignored ... Traceback".
+        # The press is already counted, so the run still stops at the chunk's end: drop it quietly.
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        self._previous_hook(unraisable)
 
     def _on_press(self, signum, frame) -> None:
         self.presses += 1

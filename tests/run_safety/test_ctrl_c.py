@@ -145,6 +145,28 @@ def test_the_handler_is_put_back_and_a_request_is_seen_between_chunks():
     assert signal.getsignal(signal.SIGINT) == before
 
 
+class RaisesWhenCollected:
+    def __init__(self, error: BaseException):
+        self.error = error
+
+    def __del__(self):
+        raise self.error
+
+
+def test_a_press_landing_where_python_cannot_raise_is_dropped_quietly(monkeypatch):
+    # The second press's KeyboardInterrupt once landed in JAX's gc callback during a compile, and
+    # Python printed "Exception ignored ... Traceback" over the command's quiet exit.
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda unraisable: seen.append(type(unraisable.exc_value)))
+    with CtrlC(write=lambda _: None) as ctrl_c:
+        RaisesWhenCollected(KeyboardInterrupt())  # __del__ raises where nothing can catch it
+        RaisesWhenCollected(ValueError("a real bug"))
+        ctrl_c.presses = 2  # the press is still counted: the run stops at the chunk's end
+    assert seen == [ValueError]  # other errors still reach the hook that was there
+    RaisesWhenCollected(KeyboardInterrupt())
+    assert seen == [ValueError, KeyboardInterrupt]  # and it is put back after the run
+
+
 @pytest.mark.parametrize("created, extra, removed", [(True, None, True), (False, None, False),
                                                      (True, "events.tb", False)])
 def test_a_folder_with_nothing_saved_is_removed_only_if_this_run_made_it_and_it_is_empty(tmp_path, created, extra, removed):
