@@ -30,8 +30,9 @@ def test_a_new_experiments_first_size_does_not_wait_for_anothers_larger_sizes(mo
         service.warm_later(second).result(timeout=30)  # and the second's smallest is done regardless
         assert warmed == [(1, BUCKETS[:1]), (2, BUCKETS[:1])]
         assert service.warm_later(second) is service.warm_later(second)  # once per experiment
+        assert not service._filling[1].done()  # what a batch of over 64 decisions waits for
         release.set()
-        service._filler.shutdown(wait=True)
+        service._filling[1].result(timeout=30), service._filling[2].result(timeout=30)
         assert sorted(warmed[2:]) == [(1, BUCKETS[1:]), (2, BUCKETS[1:])]  # each still gets its larger sizes
     finally:
         release.set()

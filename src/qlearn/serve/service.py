@@ -98,7 +98,8 @@ class Service:
         # experiment would wait behind every larger size of the experiments made before it.
         self._warmer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-warm")
         self._filler = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="qlearn-serve-warm-more")
-        self._warming: dict[int, concurrent.futures.Future] = {}
+        self._warming: dict[int, concurrent.futures.Future] = {}  # done: the smallest size is ready
+        self._filling: dict[int, concurrent.futures.Future] = {}  # done: every size is ready
         # Statistics (posterior draws, intervals) of GET /v1/experiments/{name}, off the database thread.
         self.stats_pool = concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="qlearn-serve-stats")
         # Monte Carlo propensities of a new posterior (Thompson's), off the database thread.
@@ -130,14 +131,17 @@ class Service:
         future = self._warming.get(runtime.id)
         if future is None:
             future = self._warming[runtime.id] = self._warmer.submit(self._warm, runtime, BUCKETS[:1])
-            future.add_done_callback(lambda _: self._warm_more(runtime))
+            filled = self._filling[runtime.id] = concurrent.futures.Future()
+            future.add_done_callback(lambda _: self._warm_more(runtime, filled))
         return future
 
-    def _warm_more(self, runtime: Runtime) -> None:
+    def _warm_more(self, runtime: Runtime, filled: concurrent.futures.Future) -> None:
         try:
-            self._filler.submit(self._warm, runtime, BUCKETS[1:])
-        except RuntimeError:  # shut down meanwhile: the server is stopping
-            pass
+            job = self._filler.submit(self._warm, runtime, BUCKETS[1:])
+        except RuntimeError:  # shut down meanwhile: the server is stopping, nobody should wait
+            filled.set_result(None)
+            return
+        job.add_done_callback(lambda _: filled.set_result(None))  # `_warm` never raises; cancelled is done too
 
     @staticmethod
     def _warm(runtime: Runtime, sizes: tuple[int, ...]) -> None:
@@ -164,10 +168,12 @@ class Service:
         except Exception:  # decisions go on from the previous posterior
             log.exception("qlearn serve: the propensities of experiment %s failed", runtime.config.name)
 
-    async def until_warm(self, name: str) -> None:
-        """Wait (without blocking the event loop) until experiment `name` has its programs."""
+    async def until_warm(self, name: str, every_size: bool = False) -> None:
+        """Wait (without blocking the event loop) until experiment `name` has its programs: for its
+        smallest padded size, or with `every_size` for all of them."""
         experiment_id = self.by_name.get(name)
-        future = self._warming.get(experiment_id) if experiment_id is not None else None
+        futures = self._filling if every_size else self._warming
+        future = futures.get(experiment_id) if experiment_id is not None else None
         if future is not None:
             await asyncio.wrap_future(future)
 
@@ -270,11 +276,18 @@ class Service:
 
     async def submit_when_warm(self, kind: str, *payload):
         """`submit`, but work that met an experiment still warming here (one another process just
-        created) waits for its programs, then goes again: the request waits, no thread does."""
+        created) waits for its programs, then goes again: the request waits, no thread does.
+
+        A batch of over LARGE_BATCH decisions first waits for its experiment's larger sizes (a new
+        experiment's compile on the second warming thread): drawn at the smallest size, its 1,000
+        one-decision calls took 160 ms of the database thread, and every other request waited."""
+        large = kind == "decide" and len(payload[1]) > LARGE_BATCH
+        if large:
+            await self.until_warm(payload[0], every_size=True)
         try:
             return await self.submit(kind, *payload)
         except Warming as cold:
-            await self.until_warm(cold.experiment)
+            await self.until_warm(cold.experiment, every_size=large)
             return await self.submit(kind, *payload)
 
     async def key_info(self, key_hash: str) -> KeyInfo | None:
