@@ -192,22 +192,14 @@ def _deep_kind() -> AgentKind:
 
 
 def _continuous_kind() -> AgentKind:
-    """TD3 and SAC: the deep kind's loops and evaluations, their own agents, stats and files."""
-    import qlearn.training.agent_files as agent_files
+    """TD3 and SAC: the deep kind's loops, host loop and greedy evaluations; their own agents,
+    stats, files and checks."""
     import qlearn.training.continuous_loop as continuous
-    import qlearn.training.deep_loop as deep_loop
-    from qlearn.training.greedy_evaluations import GreedyEvaluations
-    from qlearn.training.host_deep_loop import train_host_deep
 
-    return AgentKind(
-        name="continuous", needs_table=False, structures=deep_loop.structures,
-        exploration_fraction=continuous.no_fraction, program_options=continuous.no_options,
-        build_agent=continuous.build_agent, lane_numbers=deep_loop.lane_numbers,
-        start_lane=deep_loop.start_lane, block_steps=deep_loop.block_steps,
-        make_block=deep_loop.make_block, chunk_length=deep_loop.chunk_length, lane_stats=continuous.lane_stats,
-        summariser=GreedyEvaluations, train_host=train_host_deep,
-        save_state=continuous.save_networks, load_state=agent_files.load_network,
-        saved_network=continuous.no_network, summary_extras=deep_loop.summary_extras,
+    return dataclasses.replace(
+        _deep_kind(), name="continuous", exploration_fraction=continuous.no_fraction,
+        program_options=continuous.no_options, build_agent=continuous.build_agent, lane_stats=continuous.lane_stats,
+        save_state=continuous.save_networks, saved_network=continuous.no_network,
         checked_parts=continuous.checked_parts, divergence_hint=continuous.divergence_hint,
         check_memory=continuous.check_lanes_memory)
 
