@@ -44,6 +44,12 @@ MIN_PROPENSITY = 5e-4  # a Monte Carlo probability of 0 for an arm that was draw
 log = logging.getLogger("qlearn.serve")
 
 
+def large_batch(kind: str, payload: tuple) -> bool:
+    """Whether work is a request of over LARGE_BATCH decisions: a micro-batch handles it after its
+    small work, and it waits for its experiment's every padded size (`Service.submit_when_warm`)."""
+    return kind == "decide" and len(payload[1]) > LARGE_BATCH
+
+
 @dataclasses.dataclass
 class Runtime:
     """One experiment as this process serves it."""
@@ -281,7 +287,7 @@ class Service:
         A batch of over LARGE_BATCH decisions first waits for its experiment's larger sizes (a new
         experiment's compile on the second warming thread): drawn at the smallest size, its 1,000
         one-decision calls took 160 ms of the database thread, and every other request waited."""
-        large = kind == "decide" and len(payload[1]) > LARGE_BATCH
+        large = large_batch(kind, payload)
         if large:
             await self.until_warm(payload[0], every_size=True)
         try:
@@ -321,7 +327,7 @@ class Service:
         """Handle a micro-batch: its small work first, committed and answered, then any large
         batch of decisions (over LARGE_BATCH), so a lone decision queued beside another client's
         1,000 waits for one commit, not for their draws and rows too."""
-        large = {id(w) for w in items if w.kind == "decide" and len(w.payload[1]) > LARGE_BATCH}
+        large = {id(w) for w in items if large_batch(w.kind, w.payload)}
         if large and len(large) < len(items):
             self._handle_group([w for w in items if id(w) not in large])
             items = [w for w in items if id(w) in large]
