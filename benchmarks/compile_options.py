@@ -1,11 +1,11 @@
 """XLA options per program: compile seconds, seconds per call and whether the bytes stay the same.
 
-For each compiled program of a 1-seed CartPole DQN run (the training chunk, the greedy evaluations
-during training, the final evaluation) it compiles the one lowered program under XLA's default
+For each compiled program of a 1-seed CartPole DQN run (the lanes' start, the training chunk, the
+greedy evaluations during training, the final evaluation) it compiles the one lowered program under XLA's default
 options and under each candidate, then times calls and compares every output's bytes with the
 default's. A lower optimisation level pays where the compile seconds it saves exceed what the
 slower calls cost over a run; one that changes the bytes is not used silently. The choice made
-from it is `qlearn.evaluation.rollout_compiler_options` (see ARCHITECTURE.md).
+from it is `qlearn.cache.programs.light_compiler_options` (see ARCHITECTURE.md).
 
     python benchmarks/compile_options.py [--calls 10]      (no cache: QLEARN_NO_CACHE is set here)
 """
@@ -33,7 +33,7 @@ def cartpole_programs() -> dict:
     from qlearn.training.build import prepare
     from qlearn.training.chunks import make_chunk, place_lanes
     from qlearn.training.kinds import kind_of
-    from qlearn.training.lanes import initial_lanes
+    from qlearn.training.lanes import init_lane, initial_lanes, lane_keys
 
     config = qlearn.TrainConfig(env="CartPole-v1", algo="dqn", seeds=1)
     env, _, agents = prepare(config, None, None, None)
@@ -42,7 +42,10 @@ def cartpole_programs() -> dict:
     params = env.default_params
     chunk = make_chunk(env, agents[0], kind, config.episodes, kind.chunk_length(config), config.steps)
     greedy = jax.vmap(lambda s, k: rollouts(env, agents[0], s, params, k, config.solve_episodes)["return"])
-    return {"chunk": (chunk, (lanes, params, jnp.int32(1))),
+    keys = lane_keys(config, 1)
+    start = jax.vmap(lambda k: init_lane(env, agents[0], kind, params, k, config.episodes))
+    return {"start_lanes": (start, (keys,)),
+            "chunk": (chunk, (lanes, params, jnp.int32(1))),
             "greedy_evaluations": (greedy, (lanes.agent, jax.random.split(jax.random.key(0), 1))),
             "evaluation": (evaluation_program(env, agents[0], params, 1, config.eval_episodes, 1000, False),
                            (lanes.agent, np.int32(0)))}

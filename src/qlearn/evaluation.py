@@ -26,19 +26,6 @@ from qlearn.precision import q_precision
 UNLIMITED_EVAL_STEPS = 1000
 
 
-def rollout_compiler_options() -> dict:
-    """XLA options for the greedy-rollout programs (the evaluation and the evaluations during
-    training): on a CPU, LLVM's optimisation level 1 instead of XLA's default 2.
-
-    Measured on CartPole's DQN (2 loaded cores, `benchmarks/compile_options.py`): the evaluation's
-    compile took 13.3 s instead of 21.4 s and the greedy evaluations' 7.3 s instead of 19.6 s, while
-    a call ran as fast (0.066 s against 0.063 s) and returned the same bytes. The training chunk
-    keeps the default: level 1 saved it no compile time and slowed its calls. Level 0 is not used:
-    it changes the numbers.
-    """
-    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else {}
-
-
 def eval_step_limit(spec) -> int:
     """Steps an evaluation episode may take: the env's time limit, or UNLIMITED_EVAL_STEPS."""
     return spec.max_steps if spec.max_steps is not None else UNLIMITED_EVAL_STEPS
@@ -91,7 +78,7 @@ def rollouts_per_lane(env, agent, agent_states, params, key: jax.Array, episodes
     keys = jax.random.split(key, n_lanes)
     run = programs.compiled("lane_rollouts", lambda states, keys: _lane_rollouts(
         env, agent, states, params, keys, episodes, explore), (agent_states, keys),
-        structure=(env, agent, params, episodes, explore), compiler_options=rollout_compiler_options())
+        structure=(env, agent, params, episodes, explore), compiler_options=programs.light_compiler_options())
     return jax.tree.map(np.asarray, run(agent_states, keys))
 
 
@@ -139,7 +126,7 @@ def compile_evaluation(env, agent, agent_states, episodes: int):
     program = evaluation_program(env, agent, env.default_params, n_lanes, episodes, random_episodes, exact_table)
     return programs.compiled("evaluation", program, (agent_states, np.int32(0)),
                              structure=(env, agent, episodes, random_episodes, exact_table),
-                             compiler_options=rollout_compiler_options())
+                             compiler_options=programs.light_compiler_options())
 
 
 class EvaluationInBackground:

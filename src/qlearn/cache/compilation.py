@@ -24,7 +24,6 @@ checked; where one is missing (another JAX version) the cache is left to JAX's o
 from __future__ import annotations
 
 import atexit
-import importlib.abc
 import importlib.util
 import json
 import os
@@ -145,8 +144,10 @@ def configure() -> None:
         sys.meta_path.insert(0, _AfterImport(JAX_CACHE_MODULE, _install))
 
 
-class _AfterImport(importlib.abc.MetaPathFinder):
-    """Runs `then(module)` right after the module `name` has been executed, once."""
+# The finder and loader below follow importlib's protocols without subclassing importlib.abc,
+# whose import pulls in importlib.resources: 25-70 ms of every `qlearn` command's start.
+class _AfterImport:
+    """A meta path finder that runs `then(module)` right after the module `name` has been executed, once."""
 
     def __init__(self, name: str, then):
         self.name, self.then = name, then
@@ -161,7 +162,9 @@ class _AfterImport(importlib.abc.MetaPathFinder):
         return spec
 
 
-class _ThenLoader(importlib.abc.Loader):
+class _ThenLoader:
+    """A loader that runs `inner`'s, then `then(module)`."""
+
     def __init__(self, inner, then):
         self.inner, self.then = inner, then
 

@@ -73,6 +73,21 @@ def rebuilt_entries() -> int:
         return _rebuilt["entries"]
 
 
+def light_compiler_options() -> dict[str, Any]:
+    """XLA options for the programs whose compile costs more than their calls: on a CPU, LLVM's
+    optimisation level 1 instead of XLA's default 2 (the same bytes, 40-60% less compile).
+
+    Used by the lanes' start (called once a run) and the greedy rollouts (the evaluation, the
+    evaluations during training, tune's lane rollouts: calls as fast). Measured with
+    `benchmarks/compile_options.py`: every output byte-identical to the default's, for tabular,
+    DQN, C51, PQN, TD3 and SAC lanes. The training chunk keeps the default: level 1 saved it no
+    compile time and slowed its calls. Level 0 is used nowhere: it changes the numbers.
+    """
+    import jax
+
+    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else {}
+
+
 def compiled(name: str, fun: Callable, args: tuple, structure: Any = None,
              compiler_options: dict[str, Any] | None = None):
     """`jax.jit(fun).lower(*args).compile()`, kept on disk as an exported program (module docstring).

@@ -36,7 +36,7 @@ def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from qlearn.evaluation import rollout_compiler_options, rollouts
+    from qlearn.evaluation import rollouts
 
     episodes = config.solve_episodes
     n_lanes = jax.tree.leaves(states)[0].shape[0]
@@ -44,7 +44,7 @@ def native_returns(config: TrainConfig, env, agent, params, states) -> Callable:
     keys = jax.random.split(evaluation_key(config), n_lanes)
     pool = ThreadPoolExecutor(max_workers=1)
     compiling = pool.submit(programs.compiled, "greedy_evaluations", lane_returns, (states, keys),
-                            structure=(env, agent, params, episodes), compiler_options=rollout_compiler_options())
+                            structure=(env, agent, params, episodes), compiler_options=programs.light_compiler_options())
     pool.shutdown(wait=False)  # the thread ends when the compile does
 
     def returns(states, key):

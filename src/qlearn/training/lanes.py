@@ -97,13 +97,17 @@ def initial_lanes(config: TrainConfig, env, agents, kind) -> Lane:
         # cost seconds more); the points' numbers are its inputs.
         start = jax.vmap(lambda k, n: init_lane(env, agents[0], kind, params, k, config.episodes, numbers=n))
         return programs.compiled("start_lanes", start, (keys, numbers),
-                                 structure=(env, agents[0], kind.name, params, config.episodes))(keys, numbers)
+                                 structure=(env, agents[0], kind.name, params, config.episodes),
+                                 compiler_options=programs.light_compiler_options())(keys, numbers)
     # The agent states are made outside the compiled function and passed in, so one compiled
     # program starts the lanes of every grid point (a jit per point cost ~2.5 s each on Taxi).
     agent_states = initial_agent_states(config, env, agents, kind)
     start = jax.vmap(lambda k, s: init_lane(env, agents[0], kind, params, k, config.episodes, s))
+    # Called once a run: compiled at LLVM level 1 (`light_compiler_options`: the same bytes, about 40%
+    # less compile for every kind of lane).
     return programs.compiled("start_lanes", start, (keys, agent_states),
-                             structure=(env, agents[0], kind.name, params, config.episodes))(keys, agent_states)
+                             structure=(env, agents[0], kind.name, params, config.episodes),
+                             compiler_options=programs.light_compiler_options())(keys, agent_states)
 
 
 def stacked_points(stack_fn, *args):
