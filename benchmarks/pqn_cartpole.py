@@ -1,7 +1,9 @@
 """PQN and distributional DQNs on CartPole-v1 beside qlearn's own DQN preset (issue 21's targets).
 
-Each training runs in a fresh process with the persistent compilation cache off, so every wall
-clock includes its compile, as a first run on a new machine pays it:
+Each training runs in a fresh process. Cold (the default): the persistent compilation cache and
+the program cache off, so every wall clock includes its compile, as a first run on a new machine
+pays it. `--warm`: each side first runs once into a private cache folder of its own, then the
+timed runs read their programs from it, as a repeated run does (no tracing, no compiling):
 
 (1) `--algo pqn` with the "pqn-cartpole" preset versus `--algo dqn` with the "cartpole" preset, on
     the same `--seeds` seeds (root `--seed`), `--repeats` times each. Both stop once every seed is
@@ -12,7 +14,7 @@ clock includes its compile, as a first run on a new machine pays it:
 (2) `--distributional`: the "c51-cartpole" and "qr-cartpole" presets on the same seeds, with the
     seeds solved of each (target: at least 4 of 5).
 
-    python benchmarks/pqn_cartpole.py [--seeds 5] [--seed 0] [--repeats 1] [--distributional] [--json]
+    python benchmarks/pqn_cartpole.py [--seeds 5] [--seed 0] [--repeats 1] [--warm] [--distributional] [--json]
 
 A held-out check is the same command with another root seed, e.g. `--seeds 3 --seed 1`.
 """
@@ -25,6 +27,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 
 ONE_RUN = r"""
 import json, sys, time
@@ -44,16 +47,23 @@ print(json.dumps({"wall": wall, "train": result.train_seconds, "solved": list(ma
 """
 
 
-def one_run(algo: str, preset: str, seeds: int, seed: int) -> dict:
-    """Train `preset` in a fresh process (compilation cache off); its wall clock and solved seeds."""
-    env = {**os.environ, "QLEARN_NO_CACHE": "1"}
+def one_run(algo: str, preset: str, seeds: int, seed: int, cache: str | None = None) -> dict:
+    """Train `preset` in a fresh process; its wall clock and solved seeds. `cache`: the cache folder
+    to read and fill (a warm run); None: every cache off (a cold run)."""
+    env = {name: value for name, value in os.environ.items() if name != "QLEARN_NO_CACHE"}
+    env.update({"QLEARN_NO_CACHE": "1"} if cache is None else {"QLEARN_CACHE_DIR": cache})
     out = subprocess.run([sys.executable, "-c", ONE_RUN, algo, preset, str(seeds), str(seed)], env=env,
                          capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
 def side(algo: str, preset: str, args) -> dict:
-    runs = [one_run(algo, preset, args.seeds, args.seed) for _ in range(args.repeats)]
+    """`--repeats` timed runs of one preset (after an untimed one that fills the cache, with `--warm`)."""
+    with tempfile.TemporaryDirectory(prefix=f"qlearn-bench-{preset}-") as folder:
+        cache = folder if args.warm else None
+        if args.warm:
+            one_run(algo, preset, args.seeds, args.seed, cache)
+        runs = [one_run(algo, preset, args.seeds, args.seed, cache) for _ in range(args.repeats)]
     return {"preset": preset, "wall_median": statistics.median(r["wall"] for r in runs),
             "train_median": statistics.median(r["train"] for r in runs),
             "solved": [sum(r["solved"]) for r in runs], "solved_step": [r["solved_step"] for r in runs]}
@@ -69,6 +79,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0, help="the root seed (0: the tuning seeds)")
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--warm", action="store_true", help="time repeated runs (programs read from a cache)")
     parser.add_argument("--distributional", action="store_true", help="also C51 and QR-DQN")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -79,9 +90,10 @@ def main() -> None:
     for name, row in rows.items():
         show(name, row, args.seeds)
     ratio = rows["pqn"]["wall_median"] / rows["dqn"]["wall_median"]
-    print(f"PQN / DQN wall clock (medians, compile included): {ratio:.2f}x (target <= 0.5x)")
+    which = "warm: programs read from the cache" if args.warm else "cold: compile included"
+    print(f"PQN / DQN wall clock (medians, {which}): {ratio:.2f}x (target <= 0.5x)")
     if args.json:
-        print(json.dumps({**rows, "ratio": ratio, "seeds": args.seeds, "seed": args.seed}))
+        print(json.dumps({**rows, "ratio": ratio, "seeds": args.seeds, "seed": args.seed, "warm": args.warm}))
 
 
 if __name__ == "__main__":
