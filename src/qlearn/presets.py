@@ -123,16 +123,22 @@ PRESETS: dict[str, dict[str, Any]] = {
 # PQN starts from purejaxql's CartPole settings (config/alg/pqn_cartpole.yaml: 32 envs x 64 steps,
 # 4 epochs of 16 minibatches, LayerNorm MLP, reward x0.1, gamma 0.99, lambda 0.95, RAdam 1e-4
 # decayed to 0 over 500k steps, epsilon 1 -> 0.2 over 20%) and differs where a 2-core CPU and an
-# early stop at "solved" favour a smaller, faster learner: 128-128 units instead of 256-256,
-# Adam 1e-3 without decay (qlearn's optimisers), epsilon 1 -> 0.05 over 10% of 200k steps, lambda
-# 0.9. Measured on this 2-core CPU (6 lanes, lambda 0.65/0.9, Adam 3e-4/1e-3/3e-3): all solved
-# within 200k steps; lambda 0.9 with 1e-3 solved at 33k-98k.
+# early stop at "solved" favour a smaller, faster learner: Adam without decay (qlearn's
+# optimisers), epsilon 1 -> 0.05 over 10% of 200k steps, lambda 0.9, and for CartPole a 64-64
+# network (a quarter of the compute of 128-128 per gradient step) on 8 envs x 64 steps in 4
+# minibatches of 128 (the same gradient steps per env step as purejaxql's 32 x 64 in 16, on
+# fresher data). Searched on this 2-core CPU, 5 seeds per root seed, greedy evaluations every
+# 8,192 steps (the step at which the last of the 5 seeds was solved): 128-128 on 32 x 64 with
+# 1e-3, the previous preset: 98k (root seed 0); 64-64 on 32 x 64 with 2e-3: 57k; on 16 x 32 in 4:
+# 25k-57k (root seeds 0-3); on 8 x 64 in 4 with 2e-3: 16k, 49k, 25k, 41k (root seeds 0-3), with
+# 1e-3: 82k on root seed 1; lambda 0.65 left seeds unsolved at 200k.
 _PQN_TRAIN = {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 200_000, "episodes": 200_000,
               "eval_every": 16_384}
 _PQN = {"hidden": (128, 128), "learning_rate": 1e-3, "num_envs": 32, "train_frequency": 64, "epochs": 4,
         "minibatches": 16, "td_lambda": 0.9, "reward_scale": 0.1, "exploration_fraction": 0.1}
+_PQN_CARTPOLE = {**_PQN, "hidden": (64, 64), "learning_rate": 2e-3, "num_envs": 8, "minibatches": 4}
 PQN_PRESETS: dict[str, dict[str, Any]] = {
-    "pqn-cartpole": {"algos": ("pqn",), "train": _PQN_TRAIN, "dqn": _PQN},
+    "pqn-cartpole": {"algos": ("pqn",), "train": {**_PQN_TRAIN, "eval_every": 8192}, "dqn": _PQN_CARTPOLE},
     "pqn-acrobot": {"algos": ("pqn",), "train": {**_PQN_TRAIN, "steps": 300_000, "episodes": 300_000},
                     "dqn": _PQN},
     "pqn-mountaincar": {"algos": ("pqn",), "train": {**_PQN_TRAIN, "gamma": 0.99, "steps": 500_000,
