@@ -117,6 +117,19 @@ PRESETS: dict[str, dict[str, Any]] = {
                 "learning_starts": 0, "train_frequency": 4, "gradient_steps": 4, "target_update": 250,
                 "exploration_fraction": 0.12},
     },
+    # rl-baselines3-zoo's hyperparams/dqn.yml for LunarLander-v2 (lr 6.3e-4, batch 128, buffer 50k,
+    # learning_starts 0, gamma 0.99, target every 250, train_freq 4 with gradient_steps -1 (= 4),
+    # exploration 1 -> 0.1 over 12%, 256-256, 1e5 steps), with double targets and 3-step returns,
+    # which the CartPole preset found decisive; greedy evaluations every 10,000 steps keep each
+    # seed's best parameters.
+    "lunarlander": {
+        "algos": ("dqn",),
+        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.1, "steps": 100_000, "episodes": 100_000,
+                  "eval_every": 10_000},
+        "dqn": {"hidden": (256, 256), "learning_rate": 6.3e-4, "batch_size": 128, "buffer_size": 50_000,
+                "learning_starts": 0, "train_frequency": 4, "gradient_steps": 4, "target_update": 250,
+                "exploration_fraction": 0.12, "double": True, "n_step": 3},
+    },
 }
 
 # -- PQN and distributional DQNs (issue 21) --------------------------------------------------------

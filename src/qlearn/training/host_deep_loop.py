@@ -36,9 +36,18 @@ from qlearn.training.result import TrainResult
 
 
 def make_host_step(agent) -> Callable:
-    """`step(states, transitions, learning, learn_now, obs, u) -> (states, actions)`, jitted: every
-    lane observes its [E] transitions, then (when `learn_now`, after an iteration's last env step)
-    runs its learn round, then acts on the next obs [L, E, ...] with uniforms [L, E].
+    """`step(states, obs, actions, obs_pair, numbers, learn_now) -> (states, next_obs, next_actions)`,
+    jitted: every lane observes its [E] transitions, then (when `learn_now`, after an iteration's
+    last env step) runs its learn round, then acts on the next obs with the step's uniforms.
+
+    `obs` [L, E, ...] and `actions` [L, E, ...] are the last call's outputs, already on the device
+    (what was acted on and how); what the env step brought comes in two host arrays, so a step
+    moves its observations to the device once for all envs: `obs_pair` [L, E, 2, ...] (the final
+    obs each action led to, then the next obs acted on: the reset obs where an episode ended) and
+    `numbers` [L, E, 5 + U] float32 (`step_numbers`: reward, terminated, truncated, the transition's
+    mask, the lane's learning flag, then U act uniforms). Each array a jitted call takes costs a
+    transfer and its share of the dispatch: the eight arrays of a host-built `Transition`, the
+    obs and the uniforms cost 0.55 ms a step where these two cost (LunarLander, one env, `benchmarks/host_loop.py`).
 
     One compiled function for both kinds of step: `learn_now` is one unbatched flag, so `lax.cond`
     really skips the learn round (a per-lane flag under vmap would run it at every step), and the
@@ -50,23 +59,34 @@ def make_host_step(agent) -> Callable:
     act_envs = jax.vmap(agent.act, in_axes=(None, 0, 0))
     observe = jax.vmap(agent.observe)
     learn = jax.vmap(lambda state, active: learn_round(agent, state, active))
+    noise_shape = getattr(agent, "act_noise_shape", None) or ()
+    dtype = action_dtype(agent)
 
-    def step(states, transitions, learning, learn_now, obs, u):
+    def step(states, obs, actions, obs_pair, numbers, learn_now):
+        final, next_obs = obs_pair[:, :, 0], obs_pair[:, :, 1]
+        reward, terminated, truncated, mask, learning = (numbers[..., i] for i in range(5))
+        u = numbers[..., 5:].reshape(*numbers.shape[:2], *noise_shape)
+        transitions = Transition(obs=obs, action=actions.astype(dtype), reward=reward, next_obs=final,
+                                 terminated=terminated > 0, truncated=truncated > 0,
+                                 next_action=jnp.full(reward.shape, -1, jnp.int32), mask=mask)
         states = observe(states, transitions)
-        states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning)
-        return states, jax.vmap(act_envs)(states, obs, u)
+        states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning[:, 0] > 0)
+        return states, next_obs, jax.vmap(act_envs)(states, next_obs, u)
 
     return jax.jit(step, donate_argnums=0)
 
 
-def idle_transitions(obs: np.ndarray, n_lanes: int, n_envs: int, agent) -> Transition:
-    """[L, E] transitions with mask 0 (neither stored nor counted): what the first step, which
-    only acts, observes."""
-    zeros = np.zeros((n_lanes, n_envs))
-    actions = np.zeros((n_lanes, n_envs, *(getattr(agent, "act_noise_shape", None) or ())), action_dtype(agent))
-    return Transition(obs=obs, action=actions, reward=zeros.astype(np.float32), next_obs=obs,
-                      terminated=zeros.astype(bool), truncated=zeros.astype(bool),
-                      next_action=np.full((n_lanes, n_envs), -1, np.int32), mask=zeros.astype(np.float32))
+def step_numbers(reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, mask: np.ndarray,
+                 learning: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """[L, E, 5 + U] float32: a step's reward, terminated, truncated, mask (each [L, E]), the lanes'
+    learning flags ([L], repeated over E) and the act uniforms u ([L, E] or [L, E, *act_noise_shape])
+    side by side, for `make_host_step`'s one float transfer (exact: flags are 0 or 1)."""
+    n_lanes, n_envs = u.shape[:2]
+    out = np.empty((n_lanes, n_envs, 5 + int(np.prod(u.shape[2:], dtype=int))), np.float32)
+    out[..., 0], out[..., 1], out[..., 2], out[..., 3] = reward, terminated, truncated, mask
+    out[..., 4] = learning[:, None]
+    out[..., 5:] = u.reshape(n_lanes, n_envs, -1)
+    return out
 
 
 @dataclasses.dataclass
@@ -75,6 +95,8 @@ class HostRun:
 
     Attributes:
         states: agent states [L]; obs: [L * E, ...] current observations; actions: [L * E] chosen for them.
+        device_obs, device_actions: the same [L, E, ...] on the device (the next step's transitions
+            read them there: they are not moved again).
         running: [L * E, 3] return, length, penalties of each sub-env's current episode.
         metrics: [L, episodes, 6] rows of METRIC_COLUMNS; episodes_done: [L] episodes finished
             while active (the agent's own episode counter, mirrored so the host needs no sync);
@@ -85,6 +107,8 @@ class HostRun:
     states: Any
     obs: np.ndarray
     actions: np.ndarray
+    device_obs: Any
+    device_actions: Any
     running: np.ndarray
     metrics: np.ndarray
     episodes_done: np.ndarray
@@ -98,9 +122,10 @@ def lane_active(run: HostRun, episodes: int, steps: int | None) -> np.ndarray:
     return (run.episodes_done < episodes) & (run.steps_done < limit)
 
 
-def env_step(run: HostRun, active: np.ndarray, n_envs: int, dtype=np.int32) -> Transition:
-    """Step every sub-env with its action, file finished episodes; the [L, E] transitions (mask:
-    the lane's activity) with the FINAL obs as next_obs. Sets `run.obs` to the next obs (reset
+def env_step(run: HostRun, active: np.ndarray, n_envs: int) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """Step every sub-env with its action and file finished episodes: the step's `obs_pair`
+    [L, E, 2, ...] (final obs, next obs) and its (reward, terminated, truncated, mask) [L, E] for
+    `make_host_step`; the mask is the lane's activity. Sets `run.obs` to the next obs (the reset
     obs where an episode ended)."""
     n_lanes = len(active)
     next_obs, reward, terminated, truncated, infos = run.vec.step(run.actions)
@@ -110,24 +135,24 @@ def env_step(run: HostRun, active: np.ndarray, n_envs: int, dtype=np.int32) -> T
     penalty, success = step_flags(infos, reward, terminated, truncated)
     live = np.repeat(active, n_envs)
     record(run, reward, terminated, truncated, penalty, success, live, n_envs)
-    # numpy arrays, which the jitted call moves to the device with its other arguments (one
-    # transfer per array by hand cost more than the env step).
     lanes = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
-    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(dtype)), reward=lanes(reward),
-                            next_obs=lanes(final_obs(next_obs, infos, terminated | truncated)),
-                            terminated=lanes(terminated), truncated=lanes(truncated),
-                            next_action=np.full((n_lanes, n_envs), -1, np.int32),
-                            mask=lanes(live.astype(np.float32)))
+    obs_pair = lanes(np.stack((final_obs(next_obs, infos, terminated | truncated), next_obs), axis=1))
     run.obs = next_obs
-    return transition
+    return obs_pair, (lanes(reward), lanes(terminated), lanes(truncated), lanes(live))
 
 
 def record(run: HostRun, reward, terminated, truncated, penalty, success, live, n_envs: int) -> None:
     """Add the step to the running totals of live sub-envs; file each finished episode of an active
     lane as its next metrics row (rows past the episode budget are dropped, as `record_block` does)."""
-    run.running[live] += np.stack([reward, np.ones_like(reward), penalty], axis=1)[live]
+    step = np.stack([reward, np.ones_like(reward), penalty], axis=1)
+    if live.all():  # the usual case: no fancy indexing
+        run.running += step
+    else:
+        run.running[live] += step[live]
     run.steps_done += live.reshape(-1, n_envs).sum(axis=1)
     done = terminated | truncated
+    if not done.any():
+        return
     for i in np.flatnonzero(done & live):
         lane = i // n_envs
         row = run.episodes_done[lane]
@@ -144,12 +169,13 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
     learning = lane_active(run, episodes, steps)  # learns after the steps it was active for
     frequency = agent.config.train_frequency
     for step in range(frequency):
-        transition = env_step(run, lane_active(run, episodes, steps), n_envs, action_dtype(agent))
-        obs = run.obs.reshape(n_lanes, n_envs, *run.obs.shape[1:])
-        u = act_uniforms(run.rng, agent, n_lanes, n_envs)
+        active = lane_active(run, episodes, steps)
+        obs_pair, flags = env_step(run, active, n_envs)
+        numbers = step_numbers(*flags, learning, act_uniforms(run.rng, agent, n_lanes, n_envs))
         learn_now = step == frequency - 1 and learns_now(agent, learning, run.steps_done)
-        run.states, actions = host_step(run.states, transition, learning, learn_now, obs, u)
-        run.actions = flat_actions(actions)
+        run.states, run.device_obs, run.device_actions = host_step(run.states, run.device_obs, run.device_actions,
+                                                                   obs_pair, numbers, learn_now)
+        run.actions = flat_actions(run.device_actions)
 
 
 def learns_now(agent, learning: np.ndarray, steps_done: np.ndarray) -> bool:
@@ -163,7 +189,7 @@ def learns_now(agent, learning: np.ndarray, steps_done: np.ndarray) -> bool:
 
 def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
     """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
-    the first actions."""
+    the first actions (a first step that only acts: its transitions have mask 0)."""
     agent = agents[0]
     n_envs = agent.num_envs
     vec = vector_env(lane_envs(env, n_lanes * n_envs))
@@ -172,11 +198,14 @@ def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
     rng = np.random.default_rng(config.seed)
     states = initial_agent_states(config, env, agents, kind)
     obs_lanes = obs.reshape(n_lanes, n_envs, *obs.shape[1:])
-    idle = idle_transitions(obs_lanes, n_lanes, n_envs, agent)
-    states, actions = host_step(states, idle, np.zeros(n_lanes, bool), False, obs_lanes,
-                                act_uniforms(rng, agent, n_lanes, n_envs))
-    actions = flat_actions(actions)
-    run = HostRun(vec=vec, states=states, obs=obs, actions=actions, running=np.zeros((n_lanes * n_envs, 3)),
+    noise_shape = getattr(agent, "act_noise_shape", None) or ()
+    idle_actions = jnp.zeros((n_lanes, n_envs, *noise_shape), action_dtype(agent))
+    zeros, off = np.zeros((n_lanes, n_envs)), np.zeros(n_lanes, bool)
+    numbers = step_numbers(zeros, zeros, zeros, zeros, off, act_uniforms(rng, agent, n_lanes, n_envs))
+    states, device_obs, device_actions = host_step(states, jnp.asarray(obs_lanes), idle_actions,
+                                                   np.stack((obs_lanes, obs_lanes), axis=2), numbers, False)
+    run = HostRun(vec=vec, states=states, obs=obs, actions=flat_actions(device_actions), device_obs=device_obs,
+                  device_actions=device_actions, running=np.zeros((n_lanes * n_envs, 3)),
                   metrics=np.zeros((n_lanes, config.episodes, len(METRIC_COLUMNS)), np.float32),
                   episodes_done=np.zeros(n_lanes, np.int64), steps_done=np.zeros(n_lanes, np.int64), rng=rng)
     return run, host_step
