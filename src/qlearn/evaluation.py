@@ -26,6 +26,21 @@ from qlearn.precision import q_precision
 UNLIMITED_EVAL_STEPS = 1000
 
 
+# The greedy evaluation's default size after training (`TrainConfig.eval_episodes` None). A native
+# env plays its episodes inside one compiled program: 1,000 cost little. A host env steps in Python
+# (LunarLander: ~25k sub-env steps a second at best), where 1,000 episodes of up to 1,000 steps,
+# and as many random ones, took minutes: 100 episodes, Gymnasium's own "solved" count, give the
+# mean a 95% interval of +-1.96 sd / 10 (+-10 on LunarLander for a return spread of sd 50).
+NATIVE_EVAL_EPISODES = 1000
+HOST_EVAL_EPISODES = 100
+
+
+def default_eval_episodes(env) -> int:
+    """Greedy evaluation episodes per seed after training when none are asked for: 1,000 on a
+    native env, 100 on a host env (HOST_EVAL_EPISODES)."""
+    return HOST_EVAL_EPISODES if getattr(env, "is_host", False) else NATIVE_EVAL_EPISODES
+
+
 def rollout_compiler_options() -> dict:
     """XLA options for the greedy-rollout programs (the evaluation and the evaluations during
     training): on a CPU, LLVM's optimisation level 1 instead of XLA's default 2.

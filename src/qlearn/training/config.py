@@ -61,7 +61,9 @@ class TrainConfig:
         tie_break: "random" or "first" for ties between equal Q-values.
         q_dtype: the Q-table's precision, "float32" or "float64" (tabular algos; NumPy's default,
             as the book's table; the run's programs then trace in JAX's x64 mode, scoped to them).
-        eval_episodes: greedy evaluation episodes per seed after training.
+        eval_episodes: greedy evaluation episodes per seed after training (default: 1,000 on a
+            native env, 100 on a host env, whose episodes step in Python; see
+            `qlearn.evaluation.default_eval_episodes`).
         target_return: stop early once every lane's mean return over its last 100 episodes
             reaches this; None trains all episodes.
         chunk_steps: env steps per lane in one compiled call (progress and checkpoint period).
@@ -97,7 +99,7 @@ class TrainConfig:
     initial_q: Any = 0.0
     tie_break: str = "random"
     q_dtype: str = "float32"
-    eval_episodes: int = 1000
+    eval_episodes: int | None = None
     target_return: float | None = None
     chunk_steps: int = 64 * BLOCK_STEPS
     steps: int | None = None
@@ -261,6 +263,8 @@ def validate(config: TrainConfig) -> None:
     for name in ("episodes", "seeds", "eval_episodes", "chunk_steps", "solve_episodes"):
         value = getattr(config, name)
         least = 0 if name == "eval_episodes" else 1
+        if value is None and name == "eval_episodes":  # the env's own size
+            continue
         if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < least:
             raise QlearnError(f"{name} must be a whole number >= {least}, got {value!r}.")
     for name in ("alpha", "gamma", "epsilon", "epsilon_min"):

@@ -26,6 +26,7 @@ import numpy as np
 
 import qlearn.timings as timings
 from qlearn.agents.base import Transition
+from qlearn.errors import QlearnError
 from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
 from qlearn.training.deep_loop import NO_STEP_LIMIT, learn_round
@@ -187,11 +188,26 @@ def learns_now(agent, learning: np.ndarray, steps_done: np.ndarray) -> bool:
     return bool(np.any(learning & (steps_done >= agent.config.learning_starts)))
 
 
+# Sub-envs of one host run at most (lanes x num_envs): each is a Gymnasium env object stepped in
+# this process, and a typo (--num-envs 100000) would build them all before the first step.
+MAX_HOST_ENVS = 4096
+
+
+def check_host_envs(n_envs: int, n_lanes: int) -> None:
+    """Refuse more than MAX_HOST_ENVS sub-envs in one sentence."""
+    total = n_envs * n_lanes
+    if total > MAX_HOST_ENVS:
+        raise QlearnError(f"num_envs {n_envs} x {n_lanes} lane{'s' if n_lanes != 1 else ''} is {total:,} Gymnasium "
+                          f"envs stepped in this process, over the {MAX_HOST_ENVS:,} allowed; use a smaller "
+                          "--num-envs or fewer --seeds.")
+
+
 def start(config, env, agents, n_lanes: int, kind) -> tuple[HostRun, Callable]:
     """The vector env of L * E sub-envs, reset with seeds `config.seed * 1_000_003 + index`, and
     the first actions (a first step that only acts: its transitions have mask 0)."""
     agent = agents[0]
     n_envs = agent.num_envs
+    check_host_envs(n_envs, n_lanes)
     vec = vector_env(lane_envs(env, n_lanes * n_envs))
     obs = obs_array(vec.reset(seed=config.seed * 1_000_003)[0])  # sub-env i gets seed + i
     host_step = make_host_step(agent)

@@ -115,7 +115,7 @@ class Run:
 
     def evaluate(self, episodes: int = 1000, seed: int = 0):
         """A fresh greedy evaluation of the trained lanes (`qlearn.evaluation.evaluate`)."""
-        from qlearn.evaluation import evaluate
+        from qlearn.evaluation import default_eval_episodes, evaluate
 
         return evaluate(self.result, episodes=episodes, seed=seed)
 
@@ -280,7 +280,7 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         import qlearn.runs.contents as runs
         import qlearn.trackers as trackers
         from qlearn.divergence import check_finite_options
-        from qlearn.evaluation import evaluate
+        from qlearn.evaluation import default_eval_episodes, evaluate
         from qlearn.interrupts import CtrlC, settle_interrupted
         from qlearn.precision import q_precision
         from qlearn.runs.folder import open_for_writing
@@ -300,6 +300,8 @@ def run(config: TrainConfig | None = None, *, out=None, resume=None, track: str 
         raise QlearnError("A list in a structural dqn field (hidden, dueling, ...) makes one program per value, and a "
                           "run folder holds one; tune over it with qlearn.tune.tune, or run each value on its own.")
     env, points, agents = prepare(config)
+    if config.eval_episodes is None:  # the env's own size, kept in the run's config for the record
+        config = dataclasses.replace(config, eval_episodes=default_eval_episodes(env))
     target = resume if resume is not None else Path(out) if out is not None else runs.default_run_dir(config)
     latest, interrupted = {}, None
     # Ctrl-C is taken over before the folder is locked, so no press can cut its clean-up short.
