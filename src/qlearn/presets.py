@@ -165,7 +165,8 @@ PRESETS.update(PQN_PRESETS)
 PRESETS.update(CONTINUOUS_PRESETS)
 
 # The preset `--algo dqn` uses on an env when no DQN option is given.
-DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot"}
+DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot",
+                   "LunarLander-v3": "lunarlander"}
 # ... and `--algo pqn`.
 DEFAULT_PQN_PRESETS = {"CartPole-v1": "pqn-cartpole", "MountainCar-v0": "pqn-mountaincar",
                        "Acrobot-v1": "pqn-acrobot"}
