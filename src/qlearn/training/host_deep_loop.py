@@ -10,6 +10,15 @@ learn round (target update, `gradient_steps` gradient steps). To cut dispatches,
 is one compiled call (`make_host_step`): observe the step's transitions (and learn, after an
 iteration's last step), then act on the next obs, which is the same order.
 
+Where a step's time goes (cProfile, LunarLander-v3, one env, random actions, learning off, 2 loaded
+cores): before the step took one array per Transition field, about 0.5 ms per env step, of which
+the compiled call was 0.28 ms (0.09 of it dispatching the agent state's 64 leaves, 0.05 acting,
+0.09 storing the transition, 0.05 the skipped learn round's `lax.cond`), Gymnasium's vector step
+0.05-0.14 ms (Box2D itself 0.04) and the host's bookkeeping the rest. Now a step moves two arrays
+(`make_host_step`), keeps what it acted on on the device, and skips bookkeeping that finds nothing
+to do; one compiled call serves all lanes x envs, so with more envs per lane the fixed cost of a
+call is shared (`benchmarks/host_loop.py` prints the loop against the raw vector env).
+
 Sub-env `l * E + e` is env `e` of lane `l`; the result's arrays have the native deep lane's form
 (`obs` [L, E, ...], `action` [L, E], `episode_totals` [L, E, 3]).
 """
