@@ -121,7 +121,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # learning_starts 0, gamma 0.99, target every 250, train_freq 4 with gradient_steps -1 (= 4),
     # exploration 1 -> 0.1 over 12%, 256-256, 1e5 steps), with double targets and 3-step returns,
     # which the CartPole preset found decisive; greedy evaluations every 10,000 steps keep each
-    # seed's best parameters.
+    # seed's best parameters. Measured on this 2-core CPU (5 seeds in one run, loaded by other
+    # jobs, 31 min): all 5 solved, fresh 100-episode greedy means 236, 210, 239, 234, 240, first
+    # solved at 70k-100k steps (docs/_support/saved/lunarlander-dqn-*; not tuned further).
     "lunarlander": {
         "algos": ("dqn",),
         "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.1, "steps": 100_000, "episodes": 100_000,
