@@ -117,3 +117,20 @@ def test_too_many_host_envs_is_one_sentence():
     env = qlearn.make(gymnasium.make("CartPole-v1"))
     with pytest.raises(QlearnError, match=r"^num_envs 3000 x 2 lanes is 6,000 Gymnasium envs"):
         qlearn.train(env=env, algo="dqn", seeds=2, steps=100, dqn=dict(num_envs=3000, buffer_size=30_000))
+
+
+@pytest.mark.slow  # 5 seeds x 100,000 LunarLander steps: about 30 minutes on a 2-core CPU
+def test_lunarlander_preset_solves_four_of_five_seeds(tmp_path):
+    """The default `--algo dqn` preset on LunarLander-v3 reaches Gymnasium's threshold (fresh
+    greedy mean >= 200 over 100 episodes) on at least 4 of 5 seeds."""
+    pytest.importorskip("Box2D")
+    from qlearn.presets import DEFAULT_PRESETS
+
+    assert DEFAULT_PRESETS["LunarLander-v3"] == "lunarlander"
+    out = tmp_path / "lander"
+    result = CliRunner().invoke(app, ["train", "LunarLander-v3", "--algo", "dqn", "--seeds", "5", "--out", str(out),
+                                      "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["preset"] == "lunarlander" and summary["eval"]["episodes"] == 100
+    assert sum(summary["eval"]["per_seed_solved"]) >= 4
