@@ -189,12 +189,15 @@ def iteration(run: HostRun, host_step: Callable, agent, episodes: int, steps: in
 
 
 def learns_now(agent, learning: np.ndarray, steps_done: np.ndarray) -> bool:
-    """Whether an iteration's learn round runs: always, or for an agent that `skips_idle_rounds`
-    (a round in which no lane is `ready` changes nothing) only once a learning lane has taken
-    `learning_starts` env steps (`steps_done` [L] mirrors the agents' step counters)."""
-    if not getattr(agent, "skips_idle_rounds", False):
-        return True
-    return bool(np.any(learning & (steps_done >= agent.config.learning_starts)))
+    """Whether an iteration's learn round runs: only once a learning lane has taken
+    `learning_starts` env steps (`steps_done` [L] mirrors the agents' step counters). Before that
+    no lane is `ready`: the round's gradient steps are masked out and its target update is not due
+    (no gradient step yet), so skipping it changes no parameter. A DQN's masked steps still split
+    the state's key, so a host run with `learning_starts` > 0 now draws other (equally random)
+    batches than before this skip; native runs, and host runs learning from step 0, are unchanged.
+    Measured: the masked round made an idle step 2.8x as long (LunarLander, one env)."""
+    starts = getattr(getattr(agent, "config", None), "learning_starts", 0) or 0
+    return bool(np.any(learning & (steps_done >= starts)))
 
 
 # Sub-envs of one host run at most (lanes x num_envs): each is a Gymnasium env object stepped in
