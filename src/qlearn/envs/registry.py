@@ -28,6 +28,7 @@ from qlearn.envs.cliff_walking import CliffWalking
 from qlearn.envs.core import NativeEnv, TabularEnv
 from qlearn.envs.frozen_lake import FrozenLake
 from qlearn.envs.gymnasium import HostEnv, NativeGymnasiumEnv
+from qlearn.envs.minatar.registration import MINATAR
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.tabular_table import from_gymnasium as compiled_from_table, has_table
@@ -61,6 +62,8 @@ NATIVE = {
 # gym 0.19's algorithmic tasks (removed from gym in 0.20, never in Gymnasium): native only.
 NATIVE.update({task_id: _Native(algorithmic_constructor(task_id), {}, REGISTERED_STEPS, task.reward_threshold)
                for task_id, task in TASKS.items()})
+# MinAtar's games under the `minatar` package's Gymnasium ids (minimal action sets).
+NATIVE.update({game_id: _Native(constructor, {}, max_steps, None) for game_id, (constructor, max_steps) in MINATAR.items()})
 # Ids from older Gymnasium / Gym releases (and the book) and the id that replaced each.
 ALIASES = {
     "Taxi-v2": "Taxi-v4",
