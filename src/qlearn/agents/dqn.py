@@ -161,7 +161,7 @@ class DQNAgent:
             raise QlearnError(f"{self.spec.id} has a continuous action space; a DQN picks one of finitely many "
                               "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
         if self.network is None:
-            object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions))
+            object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions, self.spec.obs_shape))
         if c.distributional is not None and distributional_kind(self.network) != c.distributional:
             raise QlearnError(f"--distributional {c.distributional} needs qlearn's distributional network; a network "
                               "of your own gives Q-values only, so leave network= out.")

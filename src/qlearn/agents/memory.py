@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import qlearn.limits as limits
+from qlearn.agents.conv_networks import MINATAR_CNN_KIND, minatar_cnn_activations, minatar_cnn_parameters
 from qlearn.agents.networks import network_config
 
 
@@ -19,11 +20,14 @@ def network_inputs(spec) -> int:
     return int(spec.n_states) if spec.n_states is not None else int(math.prod(spec.obs_shape))
 
 
-def network_parameters(network, n_inputs: int) -> float | None:
-    """Parameters of a built-in network (`MLP`, `Linear`) on `n_inputs`; None for a user's own."""
+def network_parameters(network, n_inputs: int, obs_shape: tuple[int, ...] = ()) -> float | None:
+    """Parameters of a built-in network (`MLP`, `Linear`, `MinAtarCNN` on `obs_shape`) on
+    `n_inputs`; None for a user's own."""
     described = network_config(network)
     if described is None:
         return None
+    if described["kind"] == MINATAR_CNN_KIND:  # conv branch
+        return minatar_cnn_parameters(described, obs_shape)
     # A distributional head has one output per (action, atom).
     n_actions = described["n_actions"] * described.get("atoms", 1)
     if described["kind"] == "linear":
@@ -42,11 +46,13 @@ def network_copies(config) -> float:
     return 3.0 + (2.0 if config.optimizer == "adam" else 0.0)
 
 
-def activation_bytes(config, network) -> float:
+def activation_bytes(config, network, obs_shape: tuple[int, ...] = ()) -> float:
     """The activations of one gradient step: a batch through the hidden layers, three passes
     (online, target, double DQN's online on next states), kept for the backward pass."""
     described = network_config(network)
     widths = sum(described.get("hidden", ())) if described else 0
+    if described and described["kind"] == MINATAR_CNN_KIND:  # conv branch: the feature maps too
+        widths = minatar_cnn_activations(described, obs_shape)
     batch = config.learning_batch()
     return float(batch) * widths * limits.FLOAT32 * 3 * 2
 
@@ -56,15 +62,16 @@ def dqn_lane_bytes(config, spec, network) -> tuple[float, float]:
     n_inputs = network_inputs(spec)
     obs_size = math.prod(spec.obs_shape) if spec.obs_shape else 1
     buffer = limits.replay_buffer_bytes(config.kept_transitions(), obs_size) if config.kept_transitions() else 0.0
-    parameters = network_parameters(network, n_inputs) or 0.0
-    weights = limits.network_bytes(parameters, copies=network_copies(config)) + activation_bytes(config, network)
+    parameters = network_parameters(network, n_inputs, spec.obs_shape) or 0.0
+    weights = (limits.network_bytes(parameters, copies=network_copies(config))
+               + activation_bytes(config, network, spec.obs_shape))
     return buffer, weights
 
 
 def check_dqn_memory(config, spec, network, lanes: int = 1) -> None:
     """Refuse, in one sentence, a DQN whose `lanes` replay buffers and networks cannot fit."""
     buffer, weights = dqn_lane_bytes(config, spec, network)
-    parameters = network_parameters(network, network_inputs(spec))
+    parameters = network_parameters(network, network_inputs(spec), spec.obs_shape)
     parts = []
     if config.replay:
         parts.append(f"a replay buffer of {config.buffer_size:,} transitions ({limits.format_bytes(buffer)})")

@@ -19,6 +19,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qlearn.agents.conv_networks import (
+    MinAtarCNN, describe_minatar_cnn, is_small_image, minatar_cnn_for)
 from qlearn.agents.distributional import expected_values
 from qlearn.agents.keras_network import KerasQNetwork  # noqa: F401  (keras itself loads only when used)
 from qlearn.errors import QlearnError
@@ -134,8 +136,10 @@ def build_network(n_actions: int, hidden: Sequence[int], dueling: bool = False, 
     return MLP(n_actions=n_actions, hidden=hidden, dueling=dueling, layer_norm=layer_norm)
 
 
-def config_network(config, n_actions: int):
-    """The built-in network a `DQNConfig` (or `PQNConfig`) describes."""
+def config_network(config, n_actions: int, obs_shape: Sequence[int] = ()):
+    """The built-in network a `DQNConfig` (or `PQNConfig`) describes for observations of `obs_shape`."""
+    if is_small_image(obs_shape):  # conv branch: MinAtar's [10, 10, C] grids
+        return minatar_cnn_for(config, n_actions)
     distributional = None
     if config.distributional is not None:
         distributional = {"kind": config.distributional, "atoms": config.atoms, "v_min": config.v_min,
@@ -155,4 +159,6 @@ def network_config(network) -> dict | None:
         return {**described, "layer_norm": True} if network.layer_norm else described
     if isinstance(network, Linear):
         return {"kind": "linear", "n_actions": network.n_actions}
+    if isinstance(network, MinAtarCNN):  # conv branch
+        return describe_minatar_cnn(network)
     return None

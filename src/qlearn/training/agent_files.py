@@ -96,6 +96,7 @@ def load_network(path: Path, template, agents, env, params: str = "best"):
 
 def saved_network(path: Path, spec=None):
     """The built-in network network.json describes (for the env `spec` when given: its actions)."""
+    from qlearn.agents.conv_networks import MINATAR_CNN_KIND, build_minatar_cnn
     from qlearn.agents.networks import build_network
 
     info_path = path / "network.json"
@@ -113,6 +114,8 @@ def saved_network(path: Path, spec=None):
     if spec is not None and described["n_actions"] != spec.n_actions:
         raise QlearnError(f"The network description {info_path} has {described['n_actions']:,} actions, but the run's "
                           f"env {spec.id} has {spec.n_actions}; the run folder is damaged.")
+    if described["kind"] == MINATAR_CNN_KIND:  # conv branch
+        return build_minatar_cnn(described)
     distributional = None
     if described["kind"] in ("c51", "qr"):
         distributional = {name: described[name] for name in ("kind", "atoms", "v_min", "v_max")}
@@ -132,7 +135,8 @@ def _is_network_description(described) -> bool:
     if not isinstance(described, dict):
         return False
     number = lambda value: isinstance(value, (int, float)) and not isinstance(value, bool)  # noqa: E731
-    head = described.get("kind") in ("linear", "mlp") or (
+    conv = described.get("kind") == "minatar-cnn" and count(described.get("filters"))
+    head = conv or described.get("kind") in ("linear", "mlp") or (
         described.get("kind") in ("c51", "qr") and count(described.get("atoms")) and described["atoms"] >= 2
         and number(described.get("v_min")) and number(described.get("v_max")))
     return (head and count(described.get("n_actions")) and layers and (described["kind"] == "linear" or len(hidden) >= 1)
