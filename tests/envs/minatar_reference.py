@@ -3,7 +3,9 @@
 minatar draws from one `numpy.random.RandomState` shared by `Environment` (the sticky action's
 `rand()`) and the game (spawns, reset sides). `ScriptedRandom` stands in for it and hands out the
 uniforms qlearn's step consumed, each mapped the way qlearn's game maps it (`choice(n)` and
-`randint(n)`: floor(n u); `rand()`: u), so both sides see the same outcomes.
+`randint(low, high)`: low + floor((high - low) u); `rand()`: u), so both sides see the same
+outcomes. A game that draws only when something happens (a spawn, a crossing) takes its uniforms
+in order from the front of the step's, as qlearn's step reads them.
 """
 
 from __future__ import annotations
@@ -27,17 +29,21 @@ class ScriptedRandom:
     def _next(self) -> float:
         return self.queue.pop(0)
 
-    def rand(self) -> float:
-        return self._next()
+    def rand(self, size=None):
+        if size is None:
+            return self._next()
+        return np.asarray([self._next() for _ in range(size)])
 
     def choice(self, options):
         n = options if isinstance(options, int) else len(options)
         index = math.floor(self._next() * n)
         return index if isinstance(options, int) else options[index]
 
-    def randint(self, low, high=None):
+    def randint(self, low, high=None, size=None):
         low, high = (0, low) if high is None else (low, high)
-        return low + math.floor(self._next() * (high - low))
+        if size is None:
+            return low + math.floor(self._next() * (high - low))
+        return np.asarray([low + math.floor(self._next() * (high - low)) for _ in range(size)])
 
     def all_used(self) -> bool:
         return not self.queue
