@@ -13,7 +13,8 @@ from tests.envs.minatar_reference import qlearn_rollout, reference
 
 pytest.importorskip("minatar")
 
-GAMES = {"MinAtar/Breakout-v1": "breakout", "MinAtar/Asterix-v1": "asterix", "MinAtar/Freeway-v1": "freeway"}
+GAMES = {"MinAtar/Breakout-v1": "breakout", "MinAtar/Asterix-v1": "asterix", "MinAtar/Freeway-v1": "freeway",
+         "MinAtar/SpaceInvaders-v1": "space_invaders"}
 STEPS = 3000
 # Freeway's random play never crosses the road: mostly "up" makes the runs score.
 ACTION_PROBABILITIES = {"MinAtar/Freeway-v1": [0.2, 0.7, 0.1]}
