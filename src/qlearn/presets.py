@@ -117,20 +117,27 @@ PRESETS: dict[str, dict[str, Any]] = {
                 "learning_starts": 0, "train_frequency": 4, "gradient_steps": 4, "target_update": 250,
                 "exploration_fraction": 0.12},
     },
-    # MinAtar Breakout (issue 20): the MinAtar paper's DQN (Young & Tian 2019: its CNN, batch 32,
-    # replay 100k, target every 1,000 steps, gamma 0.99, epsilon 1 -> 0.1 over 100k frames, one
-    # RMSprop 2.5e-4 step per frame, 5M frames) scaled to a CPU: one Adam 1e-3 step every 4 frames,
-    # double targets, epsilon 1 -> 0.05 over the first 15k of 150k frames. Measured on the 2-core
-    # CPU, one seed: greedy 6.8 after 100k frames (random play 0.41) in 162 s of `train`.
-    "minatar-breakout": {
-        "algos": ("dqn",),
-        "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 150_000, "episodes": 1_000_000,
-                  "eval_every": 15_000, "solve_episodes": 50},
-        "dqn": {"hidden": (128,), "learning_rate": 1e-3, "batch_size": 32, "buffer_size": 100_000,
-                "learning_starts": 5000, "train_frequency": 4, "gradient_steps": 1, "target_update": 1000,
-                "exploration_fraction": 0.1, "double": True},
-    },
 }
+
+# -- MinAtar (issue 20) ----------------------------------------------------------------------------
+# The games of qlearn.envs.minatar.registration (named here, since that module imports JAX).
+MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "SpaceInvaders")
+# The MinAtar paper's DQN (Young & Tian 2019: its CNN, batch 32, replay 100k, target every 1,000
+# steps, gamma 0.99, epsilon 1 -> 0.1 over 100k frames, one RMSprop 2.5e-4 step per frame, 5M
+# frames) scaled to a CPU: one Adam 1e-3 step every 4 frames, double targets, epsilon 1 -> 0.05
+# over the first 15k of 150k frames. Measured on Breakout only (the 2-core CPU, one seed: greedy
+# 6.8 after 100k frames, random play 0.41, in 162 s of `train`; benchmarks/minatar_breakout.py);
+# the other games get the same settings, a start rather than a tuned result.
+_MINATAR = {
+    "algos": ("dqn",),
+    "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 150_000, "episodes": 1_000_000,
+              "eval_every": 15_000, "solve_episodes": 50},
+    "dqn": {"hidden": (128,), "learning_rate": 1e-3, "batch_size": 32, "buffer_size": 100_000,
+            "learning_starts": 5000, "train_frequency": 4, "gradient_steps": 1, "target_update": 1000,
+            "exploration_fraction": 0.1, "double": True},
+}
+MINATAR_PRESETS = {f"minatar-{game.lower()}": _MINATAR for game in MINATAR_GAMES}
+PRESETS.update(MINATAR_PRESETS)
 
 # -- PQN and distributional DQNs (issue 21) --------------------------------------------------------
 # PQN starts from purejaxql's CartPole settings (config/alg/pqn_cartpole.yaml: 32 envs x 64 steps,
@@ -166,7 +173,7 @@ PRESETS.update(CONTINUOUS_PRESETS)
 
 # The preset `--algo dqn` uses on an env when no DQN option is given.
 DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot",
-                   "MinAtar/Breakout-v1": "minatar-breakout"}
+                   **{f"MinAtar/{game}-v1": f"minatar-{game.lower()}" for game in MINATAR_GAMES}}
 # ... and `--algo pqn`.
 DEFAULT_PQN_PRESETS = {"CartPole-v1": "pqn-cartpole", "MountainCar-v0": "pqn-mountaincar",
                        "Acrobot-v1": "pqn-acrobot"}

@@ -117,3 +117,12 @@ def test_breakout_one_step_from_any_state_matches_minatar():
         np.testing.assert_array_equal(np.asarray(env.observe(next_state)), ref.state(), err_msg=f"case {case}")
         assert (float(q_reward), bool(q_terminated)) == (reward, done), f"case {case}"
         assert bool(next_state.strike) == ref.env.strike, f"case {case}"
+
+
+def test_every_minatar_game_has_its_dqn_preset_by_default():
+    from qlearn.envs.minatar.registration import MINATAR
+    from qlearn.presets import default_preset, preset_algos
+
+    for env_id in MINATAR:
+        name = default_preset("dqn", env_id)
+        assert name == f"minatar-{env_id.split('/')[1][:-3].lower()}" and preset_algos(name) == ("dqn",)
