@@ -121,7 +121,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 # -- MinAtar (issue 20) ----------------------------------------------------------------------------
 # The games of qlearn.envs.minatar.registration (named here, since that module imports JAX).
-MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "SpaceInvaders")
+MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")
 # The MinAtar paper's DQN (Young & Tian 2019: its CNN, batch 32, replay 100k, target every 1,000
 # steps, gamma 0.99, epsilon 1 -> 0.1 over 100k frames, one RMSprop 2.5e-4 step per frame, 5M
 # frames) scaled to a CPU: one Adam 1e-3 step every 4 frames, double targets, epsilon 1 -> 0.05

@@ -14,7 +14,7 @@ from tests.envs.minatar_reference import qlearn_rollout, reference
 pytest.importorskip("minatar")
 
 GAMES = {"MinAtar/Breakout-v1": "breakout", "MinAtar/Asterix-v1": "asterix", "MinAtar/Freeway-v1": "freeway",
-         "MinAtar/SpaceInvaders-v1": "space_invaders"}
+         "MinAtar/Seaquest-v1": "seaquest", "MinAtar/SpaceInvaders-v1": "space_invaders"}
 STEPS = 3000
 # Freeway's random play never crosses the road: mostly "up" makes the runs score.
 ACTION_PROBABILITIES = {"MinAtar/Freeway-v1": [0.2, 0.7, 0.1]}
@@ -126,3 +126,109 @@ def test_every_minatar_game_has_its_dqn_preset_by_default():
     for env_id in MINATAR:
         name = default_preset("dqn", env_id)
         assert name == f"minatar-{env_id.split('/')[1][:-3].lower()}" and preset_algos(name) == ("dqn",)
+
+
+def seaquest_lists(state) -> dict:
+    """The package's lists of a qlearn Seaquest state: active slots in list order."""
+    def listed(objects, *fields):
+        slots = [int(i) for i in np.argsort(np.asarray(objects.order)) if bool(objects.active[i])]
+        return [[int(getattr(objects, f)[i]) if f not in ("rightward",) else bool(objects.rightward[i]) for f in fields]
+                for i in slots]
+
+    return {"f_bullets": listed(state.friendly, "x", "y", "rightward"),
+            "e_bullets": listed(state.enemy_bullets, "x", "y", "rightward"),
+            "e_fish": listed(state.fish, "x", "y", "rightward", "timer"),
+            "e_subs": listed(state.subs, "x", "y", "rightward", "timer", "shot"),
+            "divers": listed(state.divers, "x", "y", "rightward", "timer")}
+
+
+def seaquest_scalars(state) -> dict:
+    names = {"oxygen": "oxygen", "diver_count": "divers_held", "sub_x": "sub_x", "sub_y": "sub_y",
+             "sub_or": "sub_right", "e_spawn_speed": "spawn_speed", "e_spawn_timer": "spawn_timer",
+             "d_spawn_timer": "diver_timer", "move_speed": "move_speed", "ramp_index": "ramp_index",
+             "shot_timer": "shot_timer", "surface": "surface"}
+    return {ref_name: getattr(state, name).item() for ref_name, name in names.items()}
+
+
+def stirred_seaquest(state, rng: np.random.Generator):
+    """`state` with its rare moments made likely: timers at zero (moves, shots and spawns at once),
+    5 or 6 divers held, little oxygen, the sub at the surface, a ramped speed."""
+    import jax.numpy as jnp
+
+    zero_some = lambda timers: jnp.where(jnp.asarray(rng.random(timers.shape) < 0.5), 0, timers)  # noqa: E731
+    subs = state.subs.replace(timer=zero_some(state.subs.timer), shot=zero_some(state.subs.shot))
+    divers = np.flatnonzero(np.asarray(state.divers.active))
+    if divers.size and rng.random() < 0.5:  # the sub where a diver is (pick-ups with 5 or 6 held)
+        i = rng.choice(divers)
+        x = state.divers.x[i]  # facing away from a wall it touches, as play leaves it
+        state = state.replace(sub_x=x, sub_y=state.divers.y[i],
+                              sub_right=jnp.where(x == 9, True, jnp.where(x == 0, False, state.sub_right)))
+    enemies = np.flatnonzero(np.asarray(subs.active))
+    if enemies.size and rng.random() < 0.5:
+        # a friendly bullet on an enemy sub, going its way: both move, and the sub meets it in its
+        # own turn, where it still shoots
+        i = rng.choice(enemies)
+        bullet = int(np.argmin(np.asarray(state.friendly.active)))
+        friendly = state.friendly
+        friendly = friendly.replace(active=friendly.active.at[bullet].set(True), x=friendly.x.at[bullet].set(subs.x[i]),
+                                    y=friendly.y.at[bullet].set(subs.y[i]),
+                                    rightward=friendly.rightward.at[bullet].set(subs.rightward[i]),
+                                    order=friendly.order.at[bullet].set(state.next_order))
+        state = state.replace(friendly=friendly, next_order=state.next_order + 1)
+    return state.replace(
+        subs=subs, fish=state.fish.replace(timer=zero_some(state.fish.timer)),
+        divers=state.divers.replace(timer=zero_some(state.divers.timer)),
+        divers_held=jnp.int32(rng.choice([-1, 0, 1, 5, 6])), oxygen=jnp.int32(rng.choice([0, 1, 3, 150, 200])),
+        sub_y=jnp.int32(rng.choice([0, 1, int(state.sub_y)])), surface=jnp.bool_(rng.random() < 0.3),
+        spawn_timer=jnp.int32(rng.choice([0, 1])), diver_timer=jnp.int32(rng.choice([0, 1])),
+        move_speed=jnp.int32(rng.integers(2, 6)), spawn_speed=jnp.int32(rng.integers(1, 21)),
+        ramp_index=jnp.int32(rng.integers(0, 6)), shot_timer=jnp.int32(rng.choice([0, 2])))
+
+
+def test_seaquest_one_step_from_stirred_states_matches_minatar():
+    """Random play rarely holds 5 divers or has a sub shoot as it leaves the screen: step both
+    from states where such moments are likely, and compare the whole state after the step."""
+    env = qlearn.make("MinAtar/Seaquest-v1")
+    params = env.default_params
+    step = jax.jit(lambda u, s, a: env.step_env(u, s, a, params))
+    rng = np.random.default_rng(11)
+    noise = rng.random((2001, env.noise_size), dtype=np.float32)
+    _, states = seaquest_states(env, noise, rng.integers(0, 6, 2000))
+    ref, scripted = reference("seaquest")
+    compared = 0
+    for t in rng.choice(2000, 300, replace=False):
+        state = stirred_seaquest(jax.tree.map(lambda x: x[t], states), rng)
+        for name, value in {**seaquest_scalars(state), **seaquest_lists(state)}.items():
+            setattr(ref.env, name, value)
+        ref.env.terminal = False
+        ref.last_action = int(state.last_action)
+        u, action = noise[t + 1], int(rng.integers(0, 6))
+        scripted.feed(u[:1 + env.step_noise])
+        reward, done = ref.act(int(env.action_set[action]))
+        next_state, q_reward, q_terminated, _ = step(jnp_array(u), state, action)
+        np.testing.assert_array_equal(np.asarray(env.observe(next_state)), ref.state(), err_msg=f"step {t}")
+        assert (float(q_reward), bool(q_terminated)) == (reward, done), f"step {t}"
+        assert seaquest_scalars(next_state) == {k: getattr(ref.env, k) for k in seaquest_scalars(next_state)}
+        assert seaquest_lists(next_state) == {k: [[bool(v) if isinstance(v, (bool, np.bool_)) else int(v) for v in item]
+                                                  for item in getattr(ref.env, k)] for k in seaquest_lists(next_state)}
+        compared += 1
+    assert compared == 300
+
+
+def jnp_array(values):
+    import jax.numpy as jnp
+
+    return jnp.asarray(values)
+
+
+def seaquest_states(env, noise, actions):
+    """Every state of a Seaquest rollout (stacked), after its first reset."""
+    params = env.default_params
+    _, state = env.reset_with_noise(jnp_array(noise[0]), params)
+
+    def one(state, xs):
+        u, a = xs
+        _, state, *_ = env.step_with_noise(u, state, a, params)
+        return state, state
+
+    return jax.lax.scan(one, state, (jnp_array(noise[1:]), jnp_array(actions)))

@@ -155,7 +155,8 @@ TUNABLE_ALGOS = (*TABULAR_RULES, *DEEP_ALGOS)
 NATIVE_ENV_IDS = ("Taxi-v4", "FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalkingSlippery-v1",
                   "CartPole-v1", "CartPole-v0", "MountainCar-v0", "Acrobot-v1", "Pendulum-v1",
                   "Copy-v0", "RepeatCopy-v0", "DuplicatedInput-v0", "Reverse-v0", "ReversedAddition-v0",
-                  "ReversedAddition3-v0", "MinAtar/Asterix-v1", "MinAtar/Breakout-v1", "MinAtar/Freeway-v1", "MinAtar/SpaceInvaders-v1")
+                  "ReversedAddition3-v0", "MinAtar/Asterix-v1", "MinAtar/Breakout-v1", "MinAtar/Freeway-v1", "MinAtar/Seaquest-v1",
+                  "MinAtar/SpaceInvaders-v1")
 ENV_ALIASES = {"Taxi-v2": "Taxi-v4", "Taxi-v3": "Taxi-v4", "CliffWalking-v0": "CliffWalking-v1",
                "FrozenLake-v0": "FrozenLake-v1", "FrozenLake8x8-v0": "FrozenLake8x8-v1"}
 

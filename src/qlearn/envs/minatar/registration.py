@@ -10,6 +10,7 @@ from __future__ import annotations
 from qlearn.envs.minatar.asterix import Asterix
 from qlearn.envs.minatar.breakout import Breakout
 from qlearn.envs.minatar.freeway import Freeway
+from qlearn.envs.minatar.seaquest import Seaquest
 from qlearn.envs.minatar.space_invaders import SpaceInvaders
 
 MAX_EPISODE_STEPS = 1000
@@ -18,5 +19,6 @@ MINATAR = {
     Asterix.game_id: (Asterix, MAX_EPISODE_STEPS),
     Breakout.game_id: (Breakout, MAX_EPISODE_STEPS),
     Freeway.game_id: (Freeway, None),
+    Seaquest.game_id: (Seaquest, MAX_EPISODE_STEPS),
     SpaceInvaders.game_id: (SpaceInvaders, MAX_EPISODE_STEPS),
 }
