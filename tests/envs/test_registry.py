@@ -12,10 +12,12 @@ from qlearn.envs.registry import is_native
 from qlearn.errors import QlearnError
 
 
-def test_the_native_ids_gymnasium_lacks_are_gyms_algorithmic_tasks():
+def test_the_native_ids_gymnasium_lacks_are_gyms_algorithmic_tasks_and_minatar():
     from qlearn.envs.algorithmic import TASKS
+    from qlearn.envs.minatar.registration import MINATAR
 
-    assert [i for i in native_ids() if i not in gymnasium.registry] == list(TASKS)
+    # MinAtar's ids are the minatar package's, registered only once its minatar.gym is imported
+    assert [i for i in native_ids() if i not in gymnasium.registry] == [*TASKS, *MINATAR]
 
 
 @pytest.mark.parametrize("env_id", [i for i in native_ids() if i in gymnasium.registry])
