@@ -50,8 +50,8 @@ def main() -> None:
     env = {**os.environ, "QLEARN_NO_CACHE": "1"}
     with tempfile.TemporaryDirectory() as scratch:
         out = args.out or os.path.join(scratch, "breakout")
-        done = subprocess.run([sys.executable, "-c", ONE_RUN, str(args.seeds), str(args.seed), str(args.episodes), out],
-                              env=env, capture_output=True, text=True, check=True)
+        command = [sys.executable, "-c", ONE_RUN, str(args.seeds), str(args.seed), str(args.episodes), out]
+        done = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
     result = json.loads(done.stdout.strip().splitlines()[-1])
     result["ratio"] = result["greedy"] / result["random"]
     result["load_average"] = os.getloadavg()

@@ -4,6 +4,7 @@ give the same observations, rewards and terminations, step for step, over many e
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -93,8 +94,6 @@ def random_breakout_state(rng: np.random.Generator):
 
 
 def test_breakout_one_step_from_any_state_matches_minatar():
-    import jax.numpy as jnp
-
     from qlearn.envs.minatar.breakout import BreakoutState
 
     env = qlearn.make("MinAtar/Breakout-v1", sticky_action_prob=0.0)
@@ -153,8 +152,6 @@ def seaquest_scalars(state) -> dict:
 def stirred_seaquest(state, rng: np.random.Generator):
     """`state` with its rare moments made likely: timers at zero (moves, shots and spawns at once),
     5 or 6 divers held, little oxygen, the sub at the surface, a ramped speed."""
-    import jax.numpy as jnp
-
     zero_some = lambda timers: jnp.where(jnp.asarray(rng.random(timers.shape) < 0.5), 0, timers)  # noqa: E731
     subs = state.subs.replace(timer=zero_some(state.subs.timer), shot=zero_some(state.subs.shot))
     divers = np.flatnonzero(np.asarray(state.divers.active))
@@ -205,7 +202,7 @@ def test_seaquest_one_step_from_stirred_states_matches_minatar():
         u, action = noise[t + 1], int(rng.integers(0, 6))
         scripted.feed(u[:1 + env.step_noise])
         reward, done = ref.act(int(env.action_set[action]))
-        next_state, q_reward, q_terminated, _ = step(jnp_array(u), state, action)
+        next_state, q_reward, q_terminated, _ = step(jnp.asarray(u), state, action)
         np.testing.assert_array_equal(np.asarray(env.observe(next_state)), ref.state(), err_msg=f"step {t}")
         assert (float(q_reward), bool(q_terminated)) == (reward, done), f"step {t}"
         assert seaquest_scalars(next_state) == {k: getattr(ref.env, k) for k in seaquest_scalars(next_state)}
@@ -215,20 +212,14 @@ def test_seaquest_one_step_from_stirred_states_matches_minatar():
     assert compared == 300
 
 
-def jnp_array(values):
-    import jax.numpy as jnp
-
-    return jnp.asarray(values)
-
-
 def seaquest_states(env, noise, actions):
     """Every state of a Seaquest rollout (stacked), after its first reset."""
     params = env.default_params
-    _, state = env.reset_with_noise(jnp_array(noise[0]), params)
+    _, state = env.reset_with_noise(jnp.asarray(noise[0]), params)
 
     def one(state, xs):
         u, a = xs
         _, state, *_ = env.step_with_noise(u, state, a, params)
         return state, state
 
-    return jax.lax.scan(one, state, (jnp_array(noise[1:]), jnp_array(actions)))
+    return jax.lax.scan(one, state, (jnp.asarray(noise[1:]), jnp.asarray(actions)))
