@@ -182,6 +182,7 @@ def stirred_seaquest(state, rng: np.random.Generator):
         ramp_index=jnp.int32(rng.integers(0, 6)), shot_timer=jnp.int32(rng.choice([0, 2])))
 
 
+@pytest.mark.slow
 def test_seaquest_one_step_from_stirred_states_matches_minatar():
     """Random play rarely holds 5 divers or has a sub shoot as it leaves the screen: step both
     from states where such moments are likely, and compare the whole state after the step."""
