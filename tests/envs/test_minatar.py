@@ -224,3 +224,14 @@ def seaquest_states(env, noise, actions):
         return state, state
 
     return jax.lax.scan(one, state, (jnp.asarray(noise[1:]), jnp.asarray(actions)))
+
+
+def test_to_gymnasium_is_the_minatar_packages_env_with_the_same_game():
+    from qlearn.envs.registry import to_gymnasium
+
+    env = qlearn.make("MinAtar/Asterix-v1", sticky_action_prob=0.0, max_episode_steps=50)
+    gym_env = to_gymnasium(env, seed=3)
+    assert gym_env.action_space.n == 5 and gym_env.observation_space.shape == (10, 10, 4)
+    assert gym_env.unwrapped.game.sticky_action_prob == 0.0 and gym_env.spec.max_episode_steps == 50
+    obs, _ = gym_env.reset(seed=3)
+    np.testing.assert_array_equal(obs, np.asarray(env.reset(jax.random.key(0))[0]))  # Asterix starts fixed

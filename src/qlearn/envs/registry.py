@@ -28,6 +28,8 @@ from qlearn.envs.cliff_walking import CliffWalking
 from qlearn.envs.core import NativeEnv, TabularEnv
 from qlearn.envs.frozen_lake import FrozenLake
 from qlearn.envs.gymnasium import HostEnv, NativeGymnasiumEnv
+from qlearn.envs.minatar.game import MinAtarGame
+from qlearn.envs.minatar.gymnasium_face import minatar_gymnasium
 from qlearn.envs.minatar.registration import MINATAR
 from qlearn.envs.mountain_car import MountainCar
 from qlearn.envs.pendulum import Pendulum
@@ -251,6 +253,8 @@ def to_gymnasium(env: NativeEnv, params=None, render_mode: str | None = None, se
     """
     if isinstance(env, AlgorithmicEnv):  # gym's Tuple actions and text render
         return AlgorithmicGymnasiumEnv(env, params=params, render_mode=render_mode, seed=seed)
+    if isinstance(env, MinAtarGame):  # the minatar package's own env (qlearn[minatar])
+        return minatar_gymnasium(env, params=params, render_mode=render_mode, seed=seed)
     if isinstance(env, NativeEnv) and not isinstance(env, TabularEnv) and _is_plain_native(env):
         if params is not None:
             raise QlearnError(f"to_gymnasium({env!r}) runs Gymnasium's own {env.spec.id}, which cannot take params; "

@@ -1,0 +1,33 @@
+"""`to_gymnasium`'s face of a MinAtar game: the `minatar` package's own Gymnasium env (`qlearn[minatar]`).
+
+The package registers `MinAtar/<Game>-v1` once `minatar.gym.register_envs()` runs; the env is made
+with the native game's sticky actions, difficulty ramp and time limit, so a saved policy plays
+the same game on it (`qlearn.load(run).act`, `qlearn watch`).
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from qlearn.errors import QlearnError
+from qlearn.extras import pip_command
+
+
+def minatar_gymnasium(env, params=None, render_mode: str | None = None, seed: int | None = None) -> gymnasium.Env:
+    """The `minatar` package's Gymnasium env for the native MinAtar game `env`."""
+    if params is not None:
+        raise QlearnError(f"to_gymnasium({env!r}) runs the minatar package's {env.spec.id}, which cannot take params; "
+                          "leave params out.")
+    try:
+        import minatar.gym as minatar_gym
+    except ImportError:
+        raise QlearnError(f"{env.spec.id} as a Gymnasium env is the minatar package's, which is not installed "
+                          f"(qlearn trains on its own port without it); {pip_command('minatar')}.") from None
+    if env.spec.id not in gymnasium.registry:
+        minatar_gym.register_envs()
+    render = {} if render_mode is None else {"render_mode": render_mode}
+    gym_env = gymnasium.make(env.spec.id, sticky_action_prob=env.sticky_action_prob,
+                             difficulty_ramping=env.difficulty_ramping, max_episode_steps=env.spec.max_steps, **render)
+    if seed is not None:
+        gym_env.unwrapped.seed(seed)
+    return gym_env
