@@ -19,9 +19,11 @@ def gymnasium_env(loaded, render_mode: str):
     import gymnasium
 
     from qlearn.envs.algorithmic import AlgorithmicEnv
+    from qlearn.envs.minatar.game import MinAtarGame
 
     spec = loaded.env.spec
-    if isinstance(loaded.env, AlgorithmicEnv):  # gym's algorithmic tasks: qlearn's own Gymnasium face
+    # gym's algorithmic tasks: qlearn's own Gymnasium face; MinAtar: the minatar package's env
+    if isinstance(loaded.env, (AlgorithmicEnv, MinAtarGame)):
         from qlearn.envs import to_gymnasium
 
         return to_gymnasium(loaded.env, render_mode=render_mode)

@@ -235,3 +235,15 @@ def test_to_gymnasium_is_the_minatar_packages_env_with_the_same_game():
     assert gym_env.unwrapped.game.sticky_action_prob == 0.0 and gym_env.spec.max_episode_steps == 50
     obs, _ = gym_env.reset(seed=3)
     np.testing.assert_array_equal(obs, np.asarray(env.reset(jax.random.key(0))[0]))  # Asterix starts fixed
+
+
+def test_the_gymnasium_face_draws_uint8_pictures_for_gifs():
+    from qlearn.envs.registry import to_gymnasium
+
+    pytest.importorskip("seaborn")  # minatar's palette
+    gym_env = to_gymnasium(qlearn.make("MinAtar/Breakout-v1"), render_mode="rgb_array")
+    gym_env.reset(seed=0)
+    frame = gym_env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (160, 160, 3)
+    # the paddle's cell (row 9, column 4) is drawn in its channel's colour, the empty cell above it black
+    assert frame[9 * 16 + 8, 4 * 16 + 8].any() and not frame[8 * 16 + 8, 4 * 16 + 8].any()

@@ -8,6 +8,7 @@ the same game on it (`qlearn.load(run).act`, `qlearn watch`).
 from __future__ import annotations
 
 import gymnasium
+import numpy as np
 
 from qlearn.errors import QlearnError
 from qlearn.extras import pip_command
@@ -30,4 +31,16 @@ def minatar_gymnasium(env, params=None, render_mode: str | None = None, seed: in
                              difficulty_ramping=env.difficulty_ramping, max_episode_steps=env.spec.max_steps, **render)
     if seed is not None:
         gym_env.unwrapped.seed(seed)
-    return gym_env
+    return PixelFrames(gym_env) if render_mode == "rgb_array" else gym_env
+
+
+class PixelFrames(gymnasium.Wrapper):
+    """minatar's rgb_array frames ([10, 10, 3] floats in [0, 1]) as uint8 pictures, each cell
+    `CELL` pixels wide, as GIF and MP4 writers take them."""
+
+    CELL = 16
+
+    def render(self):
+        frame = np.asarray(self.env.render(), np.float64)
+        pixels = np.round(np.clip(frame, 0.0, 1.0) * 255).astype(np.uint8)
+        return pixels.repeat(self.CELL, axis=0).repeat(self.CELL, axis=1)
