@@ -7,6 +7,9 @@ does), compile included, in a fresh process with the compilation cache off; the 
 as many, in the same run. Printed: both means, their ratio and the wall clock of the whole run.
 
     python benchmarks/minatar_breakout.py [--seeds 1] [--seed 0] [--episodes 1000] [--out DIR] [--json]
+                                          [--quick]
+
+`--quick` (the tests' check that it runs) trains 3,000 steps and evaluates 20 episodes.
 
 `--out DIR` keeps the run folder (metrics.csv and summary.json: the tutorial's learning curve).
 """
@@ -27,9 +30,12 @@ import qlearn
 from qlearn.presets import apply_preset
 from qlearn.training import TrainConfig
 
-seeds, seed, episodes, out = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-config = apply_preset(TrainConfig(env="MinAtar/Breakout-v1", algo="dqn", seeds=seeds, seed=seed,
-                                  eval_episodes=episodes), "minatar-breakout")
+seeds, seed, episodes, out, quick = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
+train, dqn = {}, {}
+if quick == "1":  # a short run that only checks the benchmark works
+    train, dqn = {"steps": 3000, "eval_every": 1500, "solve_episodes": 5}, {"learning_starts": 500, "buffer_size": 3000}
+config = apply_preset(TrainConfig(env="MinAtar/Breakout-v1", algo="dqn", seeds=seeds, seed=seed, eval_episodes=episodes,
+                                  dqn=dqn, **train), "minatar-breakout", explicit={*train, *dqn})
 run = qlearn.run(config, out=out, overwrite=True, progress=False)
 wall = time.perf_counter() - start
 summary = run.summary.to_dict()
@@ -46,11 +52,15 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--out", default=None)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
+    if args.quick:
+        args.episodes = 20
     env = {**os.environ, "QLEARN_NO_CACHE": "1"}
     with tempfile.TemporaryDirectory() as scratch:
         out = args.out or os.path.join(scratch, "breakout")
-        command = [sys.executable, "-c", ONE_RUN, str(args.seeds), str(args.seed), str(args.episodes), out]
+        command = [sys.executable, "-c", ONE_RUN, str(args.seeds), str(args.seed), str(args.episodes), out,
+                   "1" if args.quick else "0"]
         done = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
     result = json.loads(done.stdout.strip().splitlines()[-1])
     result["ratio"] = result["greedy"] / result["random"]

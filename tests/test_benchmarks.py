@@ -174,3 +174,12 @@ def test_algorithmic_tabular_quick():
     rows = json.loads(done.stdout)["rows"]
     assert [(row["task"], row["k"], row["n_states"]) for row in rows] == [("Copy-v0", 0, 6), ("Copy-v0", 1, 126)]
     assert all(0 <= row["seeds_solved"] <= 4 and row["median_min_length"] >= 2 for row in rows)
+
+
+@pytest.mark.slow
+def test_minatar_breakout_quick():
+    done = run_benchmark("minatar_breakout.py", "--quick", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    r = json.loads(done.stdout)
+    assert r["steps"] == 3000 and r["wall"] > 0 and len(r["per_seed"]) == 1
+    assert 0 <= r["random"] < 2 and r["ratio"] == pytest.approx(r["greedy"] / r["random"])
