@@ -71,6 +71,22 @@ def spec_from_gymnasium(env: gymnasium.Env) -> EnvSpec:
     )
 
 
+def check_observation_space(env: gymnasium.Env) -> None:
+    """Refuse, in one sentence, observations that are not one array: a Dict (the goal-based tasks
+    of Gymnasium-Robotics: observation, achieved_goal, desired_goal) or another space without a
+    shape. A Tuple of Discrete spaces (Blackjack) is made one index before this check."""
+    space = env.observation_space
+    if isinstance(space, (spaces.Discrete, spaces.Tuple)) or space.shape is not None:
+        return
+    name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    if isinstance(space, spaces.Dict):
+        raise QlearnError(f"{name}'s observations are a Dict of {', '.join(map(str, space.spaces))}; qlearn's "
+                          "agents take one array, so flatten them first: "
+                          "qlearn.make(gymnasium.wrappers.FlattenObservation(env)).")
+    raise QlearnError(f"{name}'s observation space {space} has no fixed shape; qlearn's agents take Discrete, "
+                      "Box or Tuple-of-Discrete observations, so wrap it into one of those first.")
+
+
 class HostEnv:
     """Any `gymnasium.Env`, stepped on the host by the training loop's host path.
 
@@ -99,6 +115,7 @@ class HostEnv:
         self.base = env
         self.layers = tuple(layers)
         self.env = self.wrap(env)
+        check_observation_space(self.env)
         self.spec = spec_from_gymnasium(self.env)
 
     def wrap(self, env: gymnasium.Env) -> gymnasium.Env:
