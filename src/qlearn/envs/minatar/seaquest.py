@@ -249,14 +249,18 @@ class Seaquest(MinAtarGame):
 
 
 def walk(out: Outcome, name: str, visit) -> Outcome:
-    """`visit(out, slot)` for each object of list `name`, newest first, as `reversed(list)` walks."""
-    slots = newest_first(getattr(out.state, name))
+    """`visit(out, slot)` for each object of list `name`, newest first, as `reversed(list)` walks.
+
+    The walk visits only the objects the list holds when it starts (a few, mostly, of its slots);
+    only the object visited ever leaves the list during its own walk."""
+    objects = getattr(out.state, name)
+    slots = newest_first(objects)
 
     def one(i, out):
         slot = slots[i]
         return jax.lax.cond(getattr(out.state, name).active[slot], lambda o: visit(o, slot), lambda o: o, out)
 
-    return jax.lax.fori_loop(0, slots.shape[0], one, out)
+    return jax.lax.fori_loop(0, objects.active.sum(), one, out)
 
 
 def hit(out: Outcome, shooter: str, slot, target: str) -> tuple[Outcome, jax.Array]:
