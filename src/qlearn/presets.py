@@ -127,7 +127,8 @@ MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")
 # frames) scaled to a CPU: one Adam 1e-3 step every 4 frames, double targets, epsilon 1 -> 0.05
 # over the first 15k of 150k frames. Measured on Breakout only (the 2-core CPU, one seed: greedy
 # 6.8 after 100k frames, random play 0.41, in 162 s of `train`; benchmarks/minatar_breakout.py);
-# the other games get the same settings, a start rather than a tuned result.
+# the other games get the same settings, a start rather than a tuned result: on Asterix they gave a
+# greedy 0.60 against random play's 0.49 (one seed, 150k frames, 298 s), barely better than random.
 _MINATAR = {
     "algos": ("dqn",),
     "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.05, "steps": 150_000, "episodes": 1_000_000,
