@@ -16,8 +16,8 @@ def test_the_native_ids_gymnasium_lacks_are_gyms_algorithmic_tasks_and_minatar()
     from qlearn.envs.algorithmic import TASKS
     from qlearn.envs.minatar.registration import MINATAR
 
-    # MinAtar's ids are the minatar package's, registered only once its minatar.gym is imported
-    assert [i for i in native_ids() if i not in gymnasium.registry] == [*TASKS, *MINATAR]
+    # MinAtar's ids are the minatar package's, in Gymnasium's registry only once minatar.gym registers them
+    assert [i for i in native_ids() if i not in gymnasium.registry and i not in MINATAR] == list(TASKS)
 
 
 @pytest.mark.parametrize("env_id", [i for i in native_ids() if i in gymnasium.registry])
