@@ -14,6 +14,12 @@ imports, training and its evaluation included):
 Solved: greedy mean >= 200 over the 100 episodes (Gymnasium's threshold). Prints both sides and
 SB3's wall time over qlearn's (the target: >= 3x, qlearn solved).
 
+Measured on the 2-core CPU this was written on, shared with other jobs (load average 3.5-7):
+qlearn 751 s whole process, greedy mean 221.3 (solved at the last evaluation, 100,000 steps);
+SB3 438 s (414 s learning), greedy mean 105.4 +- 77.8 (not solved): SB3 / qlearn 0.58x, so the
+3x target is not met. The same compute per step on both sides (a 128 x 256-256 gradient step per
+env step) makes the two loops' speed the difference, and a one-env host step is dispatch-bound.
+
 Needs box2d, torch and stable-baselines3 (`pip install -e '.[box2d]' torch==2.13.0 stable-baselines3`).
 
     python benchmarks/lunarlander_dqn.py [--seed 0] [--no-sb3] [--sb3-steps 100000]
