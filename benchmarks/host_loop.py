@@ -12,6 +12,12 @@ Three loops step LunarLander-v3 with uniformly random actions and no learning, f
 Each is the median of `--repeats` runs; the ratios are printed. The target: qlearn >= 70% of the
 raw vector env's steps/s at the same number of envs.
 
+Measured (2-core CPU shared with other jobs, load average 4.6, `--envs 1 16 32 --steps 12000`):
+raw sync 18,864 / 31,119 / 33,402 env steps/s, raw async 7,168 / 6,185 / 4,386, qlearn 2,182 /
+14,092 / 16,373 (12% / 45% / 49% of raw sync: the 70% target is not met), SB3 8,449 / 11,571 /
+10,380 (qlearn 0.26x / 1.22x / 1.58x). SB3 with epsilon 1 never runs its network; qlearn's step
+always acts through it (one compiled call that also stores the transitions).
+
     python benchmarks/host_loop.py [--envs 1 8 32] [--steps 20000] [--repeats 3] [--quick] [--no-sb3]
 """
 
