@@ -129,6 +129,12 @@ def replay_buffer_bytes(capacity: int, obs_size: int, lanes: int = 1, obs_itemsi
     return float(capacity) * transition_bytes(obs_size, obs_itemsize) * lanes
 
 
+def frame_replay_bytes(capacity: int, frame_size: int, lanes: int = 1) -> float:
+    """A replay of `capacity` single uint8 frames of `frame_size` pixels (stacks rebuilt when
+    sampled: `qlearn.agents.frame_replay`), with each row's action, reward and two flags."""
+    return float(capacity) * (frame_size + 2 * FLOAT32 + 2) * lanes
+
+
 def dense_parameters(layer_sizes: Sequence[int]) -> float:
     """Weights and biases of dense layers of these widths, input first: [4, 64, 64, 2] -> 4610."""
     sizes = [float(size) for size in layer_sizes]

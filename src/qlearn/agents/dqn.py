@@ -37,10 +37,12 @@ import optax
 from flax import struct
 
 import qlearn.exploration as exploration
+import qlearn.agents.frame_replay as frame_replay
 import qlearn.agents.replay as replay_lib
 import qlearn.agents.distributional as distributional
 import qlearn.agents.td as td
 from qlearn.agents.base import Transition
+from qlearn.agents.conv_networks import is_stacked_frames
 from qlearn.agents.memory import check_dqn_memory
 from qlearn.agents.networks import config_network, encode_observations
 from qlearn.agents.dqn_config import (  # noqa: F401 (re-exported: their home before the jax-free module)
@@ -160,8 +162,11 @@ class DQNAgent:
         if self.spec.n_actions is None:
             raise QlearnError(f"{self.spec.id} has a continuous action space; a DQN picks one of finitely many "
                               "actions, so wrap it with qlearn.envs.wrappers.discrete_actions(env, n=5).")
+        if self.stacks_frames and (c.prioritized or c.n_step > 1 or window is not None):
+            raise QlearnError(f"{self.spec.id}'s stacked frames are replayed from a buffer of single frames, which "
+                              "samples uniformly one step at a time; leave --prioritized and --n-step out.")
         if self.network is None:
-            object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions))
+            object.__setattr__(self, "network", config_network(self.config, self.spec.n_actions, self.spec.obs_shape))
         if c.distributional is not None and distributional_kind(self.network) != c.distributional:
             raise QlearnError(f"--distributional {c.distributional} needs qlearn's distributional network; a network "
                               "of your own gives Q-values only, so leave network= out.")
@@ -179,6 +184,12 @@ class DQNAgent:
     @property
     def num_envs(self) -> int:
         return self.config.num_envs
+
+    @property
+    def stacks_frames(self) -> bool:
+        """Whether observations are stacked uint8 frames (Atari's), replayed a frame at a time
+        (`qlearn.agents.frame_replay`)."""
+        return is_stacked_frames(self.spec.obs_shape)
 
     def _encode(self, obs):
         return encode_observations(obs, self.spec.n_states)
@@ -221,12 +232,14 @@ class DQNAgent:
         del spec  # the agent was built for its spec
         numbers = self.numbers() if numbers is None else numbers
         init_key, replay_key = jax.random.split(key)
-        obs_dtype = jnp.int32 if self.spec.n_states is not None else jnp.float32
+        obs_dtype = jnp.int32 if self.spec.n_states is not None else jnp.uint8 if self.stacks_frames else jnp.float32
         sample = jnp.zeros((1, *self.spec.obs_shape), obs_dtype)
         params = self.network.init(init_key, self._encode(sample))
         c = self.config
         buffer = None
-        if c.replay:
+        if c.replay and self.stacks_frames:
+            buffer = frame_replay.frame_replay_init(c.buffer_size, c.num_envs, self.spec.obs_shape[:-1])
+        elif c.replay:
             buffer = replay_lib.replay_init(c.buffer_size, c.num_envs, self.spec.obs_shape, obs_dtype)
         zeros_obs = jnp.zeros((c.num_envs, *self.spec.obs_shape), obs_dtype)
         recent = Transition(obs=zeros_obs, action=jnp.zeros(c.num_envs, jnp.int32), reward=jnp.zeros(c.num_envs),
@@ -269,7 +282,10 @@ class DQNAgent:
         live = t.mask > 0
         if self.config.terminal_reward is not None:
             t = t.replace(reward=jnp.where(t.terminated, jnp.float32(self.config.terminal_reward), t.reward))
-        if self.config.replay:
+        if self.config.replay and self.stacks_frames:
+            state = state.replace(buffer=frame_replay.frame_replay_add(
+                state.buffer, t.obs, t.action, t.reward, t.terminated, t.truncated, live=live[0]))
+        elif self.config.replay:
             state = state.replace(buffer=replay_lib.replay_add(
                 state.buffer, t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, live=live[0]))
         done = (t.terminated | t.truncated) & live
@@ -367,6 +383,8 @@ class DQNAgent:
         or the latest [E] transitions."""
         gamma = state.gamma(state.step, state.episode)
         c = self.config
+        if c.replay and self.stacks_frames:
+            return frame_replay.frame_replay_sample(state.buffer, c.batch_size, u, gamma, self.spec.obs_shape[-1])
         if c.replay:
             n_step = c.n_step if self.n_step_window is None else state.n_step
             return replay_lib.replay_sample(state.buffer, None, c.batch_size, n_step=n_step, gamma=gamma,

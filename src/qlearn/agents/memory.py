@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import qlearn.limits as limits
+from qlearn.agents.conv_networks import is_stacked_frames, nature_cnn_activations, nature_cnn_parameters
 from qlearn.agents.networks import network_config
 
 
@@ -28,6 +29,8 @@ def network_parameters(network, n_inputs: int) -> float | None:
     n_actions = described["n_actions"] * described.get("atoms", 1)
     if described["kind"] == "linear":
         return float(n_inputs) * n_actions
+    if described["kind"] == "nature-cnn":
+        return nature_cnn_parameters(n_actions, dueling=described["dueling"])
     hidden = [int(units) for units in described["hidden"]]
     body = limits.dense_parameters([n_inputs, *hidden])
     last = hidden[-1] if hidden else n_inputs
@@ -47,6 +50,8 @@ def activation_bytes(config, network) -> float:
     (online, target, double DQN's online on next states), kept for the backward pass."""
     described = network_config(network)
     widths = sum(described.get("hidden", ())) if described else 0
+    if described and described["kind"] == "nature-cnn":
+        widths = nature_cnn_activations()
     batch = config.learning_batch()
     return float(batch) * widths * limits.FLOAT32 * 3 * 2
 
@@ -56,6 +61,8 @@ def dqn_lane_bytes(config, spec, network) -> tuple[float, float]:
     n_inputs = network_inputs(spec)
     obs_size = math.prod(spec.obs_shape) if spec.obs_shape else 1
     buffer = limits.replay_buffer_bytes(config.kept_transitions(), obs_size) if config.kept_transitions() else 0.0
+    if config.replay and is_stacked_frames(spec.obs_shape):  # one uint8 frame a transition
+        buffer = limits.frame_replay_bytes(config.kept_transitions(), math.prod(spec.obs_shape[:-1]))
     parameters = network_parameters(network, n_inputs) or 0.0
     weights = limits.network_bytes(parameters, copies=network_copies(config)) + activation_bytes(config, network)
     return buffer, weights
@@ -66,7 +73,10 @@ def check_dqn_memory(config, spec, network, lanes: int = 1) -> None:
     buffer, weights = dqn_lane_bytes(config, spec, network)
     parameters = network_parameters(network, network_inputs(spec))
     parts = []
-    if config.replay:
+    if config.replay and is_stacked_frames(spec.obs_shape):
+        parts.append(f"a replay buffer of {config.buffer_size:,} uint8 frames, stacks rebuilt when sampled "
+                     f"({limits.format_bytes(buffer)})")
+    elif config.replay:
         parts.append(f"a replay buffer of {config.buffer_size:,} transitions ({limits.format_bytes(buffer)})")
     elif config.kept_transitions():
         parts.append(f"a rollout of {config.kept_transitions():,} transitions ({limits.format_bytes(buffer)})")

@@ -19,6 +19,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from qlearn.agents.conv_networks import NatureCNN, is_stacked_frames
 from qlearn.agents.distributional import expected_values
 from qlearn.agents.keras_network import KerasQNetwork  # noqa: F401  (keras itself loads only when used)
 from qlearn.errors import QlearnError
@@ -121,9 +122,12 @@ def encode_observations(obs: jax.Array, n_states: int | None) -> jax.Array:
 
 
 def build_network(n_actions: int, hidden: Sequence[int], dueling: bool = False, linear: bool = False,
-                  layer_norm: bool = False, distributional: dict | None = None):
+                  layer_norm: bool = False, distributional: dict | None = None, conv: str | None = None):
     """The built-in network of a config: `Linear`, an `MLP`, or a distributional MLP
-    (`distributional`: {"kind": "c51" or "qr", "atoms", "v_min", "v_max"}), with its sizes checked."""
+    (`distributional`: {"kind": "c51" or "qr", "atoms", "v_min", "v_max"}), with its sizes checked;
+    `conv` names a convolutional network for image observations ("nature-cnn", which has no `hidden`)."""
+    if conv == "nature-cnn":
+        return NatureCNN(n_actions=n_actions, dueling=dueling)
     if linear:
         return Linear(n_actions=n_actions)
     if not hidden or any(int(units) < 1 for units in hidden):
@@ -134,8 +138,14 @@ def build_network(n_actions: int, hidden: Sequence[int], dueling: bool = False, 
     return MLP(n_actions=n_actions, hidden=hidden, dueling=dueling, layer_norm=layer_norm)
 
 
-def config_network(config, n_actions: int):
-    """The built-in network a `DQNConfig` (or `PQNConfig`) describes."""
+def config_network(config, n_actions: int, obs_shape=None):
+    """The built-in network a `DQNConfig` (or `PQNConfig`) describes, on observations of `obs_shape`."""
+    # conv: stacked 84x84 frames (the Atari preprocessing's) get the Nature DQN's network.
+    if is_stacked_frames(obs_shape) and not config.linear:
+        if config.distributional is not None:
+            raise QlearnError(f"--distributional {config.distributional} has no convolutional network for image "
+                              "observations yet; leave --distributional out for the Nature DQN's network.")
+        return build_network(n_actions, (), config.dueling, conv="nature-cnn")
     distributional = None
     if config.distributional is not None:
         distributional = {"kind": config.distributional, "atoms": config.atoms, "v_min": config.v_min,
@@ -155,4 +165,6 @@ def network_config(network) -> dict | None:
         return {**described, "layer_norm": True} if network.layer_norm else described
     if isinstance(network, Linear):
         return {"kind": "linear", "n_actions": network.n_actions}
+    if isinstance(network, NatureCNN):  # conv
+        return {"kind": "nature-cnn", "n_actions": network.n_actions, "hidden": [], "dueling": network.dueling}
     return None

@@ -18,6 +18,7 @@ from typing import Any, Callable, NamedTuple
 import gymnasium
 from gymnasium.utils import seeding
 
+import qlearn.envs.atari as atari
 from qlearn.envs.acrobot import Acrobot
 from qlearn.envs.algorithmic.gymnasium_face import AlgorithmicGymnasiumEnv
 from qlearn.envs.algorithmic.registration import REGISTERED_STEPS, constructor as algorithmic_constructor
@@ -33,7 +34,7 @@ from qlearn.envs.pendulum import Pendulum
 from qlearn.envs.tabular_table import from_gymnasium as compiled_from_table, has_table
 from qlearn.envs.taxi import Taxi
 from qlearn.errors import QlearnError
-from qlearn.extras import extra_for_entry_point, pip_command, register_family
+from qlearn.extras import extra_for_entry_point, is_ale_id, pip_command, register_family
 
 logger = logging.getLogger("qlearn")
 
@@ -168,9 +169,17 @@ def make(env_id_or_env, **kwargs):
             return native
         return from_gymnasium_env(_gymnasium_make(env_id, kwargs), env, kwargs)
     register_family(env)  # ALE ids: ale-py registers them when imported
+    if is_ale_id(env) and env in gymnasium.registry and kwargs.get("obs_type", "rgb") != "ram":
+        return _make_atari(env, kwargs)
     if env in gymnasium.registry:
         return from_gymnasium_env(_gymnasium_make(env, kwargs))
     raise _unknown_id(env)
+
+
+def _make_atari(env_id: str, kwargs: dict) -> HostEnv:
+    """An ALE game's screens inside the DQN papers' preprocessing (`qlearn.envs.atari`)."""
+    base = _gymnasium_make(env_id, atari.atari_kwargs(env_id, kwargs))
+    return HostEnv(base, (atari.preprocess,)) if atari.is_image_space(base.observation_space) else HostEnv(base)
 
 
 def _import_registering(module_and_id: str) -> str:

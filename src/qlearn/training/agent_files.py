@@ -118,7 +118,7 @@ def saved_network(path: Path, spec=None):
         distributional = {name: described[name] for name in ("kind", "atoms", "v_min", "v_max")}
     return build_network(described["n_actions"], tuple(described.get("hidden", ())), described.get("dueling", False),
                          linear=described["kind"] == "linear", layer_norm=described.get("layer_norm", False),
-                         distributional=distributional)
+                         distributional=distributional, conv="nature-cnn" if described["kind"] == "nature-cnn" else None)
 
 
 def _is_network_description(described) -> bool:
@@ -132,10 +132,10 @@ def _is_network_description(described) -> bool:
     if not isinstance(described, dict):
         return False
     number = lambda value: isinstance(value, (int, float)) and not isinstance(value, bool)  # noqa: E731
-    head = described.get("kind") in ("linear", "mlp") or (
+    head = described.get("kind") in ("linear", "mlp", "nature-cnn") or (
         described.get("kind") in ("c51", "qr") and count(described.get("atoms")) and described["atoms"] >= 2
         and number(described.get("v_min")) and number(described.get("v_max")))
-    return (head and count(described.get("n_actions")) and layers and (described["kind"] == "linear" or len(hidden) >= 1)
+    return (head and count(described.get("n_actions")) and layers and (described["kind"] in ("linear", "nature-cnn") or len(hidden) >= 1)
             and isinstance(described.get("dueling", False), bool) and isinstance(described.get("layer_norm", False), bool))
 
 

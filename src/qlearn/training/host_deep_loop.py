@@ -30,7 +30,7 @@ from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
 from qlearn.training.deep_loop import NO_STEP_LIMIT, learn_round
 from qlearn.training.host_envs import (act_uniforms, action_dtype, batched_act, final_obs, flat_actions, host_rollouts,
-                                       lane_envs, obs_array, step_flags, vector_env)
+                                       lane_envs, learning_signals, obs_array, step_flags, vector_env)
 from qlearn.training.lanes import Lane, initial_agent_states
 from qlearn.training.result import TrainResult
 
@@ -110,12 +110,14 @@ def env_step(run: HostRun, active: np.ndarray, n_envs: int, dtype=np.int32) -> T
     penalty, success = step_flags(infos, reward, terminated, truncated)
     live = np.repeat(active, n_envs)
     record(run, reward, terminated, truncated, penalty, success, live, n_envs)
+    # The episode's metrics take the env's own; the agent learns from clipped rewards, lost lives (Atari).
+    learned_reward, learned_terminal = learning_signals(infos, reward, terminated, truncated)
     # numpy arrays, which the jitted call moves to the device with its other arguments (one
     # transfer per array by hand cost more than the env step).
     lanes = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
-    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(dtype)), reward=lanes(reward),
+    transition = Transition(obs=lanes(run.obs), action=lanes(run.actions.astype(dtype)), reward=lanes(learned_reward),
                             next_obs=lanes(final_obs(next_obs, infos, terminated | truncated)),
-                            terminated=lanes(terminated), truncated=lanes(truncated),
+                            terminated=lanes(learned_terminal), truncated=lanes(truncated),
                             next_action=np.full((n_lanes, n_envs), -1, np.int32),
                             mask=lanes(live.astype(np.float32)))
     run.obs = next_obs

@@ -66,6 +66,8 @@ def obs_array(obs) -> np.ndarray:
     if isinstance(obs, tuple):
         obs = np.stack([np.asarray(part) for part in obs], axis=-1)
     obs = np.asarray(obs)
+    if obs.dtype == np.uint8 and obs.ndim >= 4:  # a batch of screens: uint8 all the way to the replay
+        return obs
     return obs.astype(np.int32 if np.issubdtype(obs.dtype, np.integer) or obs.dtype == bool else np.float32)
 
 
@@ -80,15 +82,15 @@ def final_obs(obs: np.ndarray, infos: dict, done: np.ndarray) -> np.ndarray:
     return out
 
 
-def _info_column(infos: dict, key: str, done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """([N] bool value, [N] bool present) of an info key of this step: from `final_info` where
+def _info_column(infos: dict, key: str, done: np.ndarray, dtype=bool) -> tuple[np.ndarray, np.ndarray]:
+    """([N] `dtype` value, [N] bool present) of an info key of this step: from `final_info` where
     the episode ended (the vector info holds the reset's info there), else from the info."""
     n = len(done)
-    value, present = np.zeros(n, bool), np.zeros(n, bool)
+    value, present = np.zeros(n, dtype), np.zeros(n, bool)
     for source, rows in ((infos, ~done), (infos.get("final_info", {}), done)):
         if key in source:
             mask = source.get("_" + key, np.ones(n, bool)) & rows
-            value[mask] = np.asarray(source[key])[mask].astype(bool)
+            value[mask] = np.asarray(source[key])[mask].astype(dtype)
             present |= mask
     return value, present
 
@@ -102,6 +104,16 @@ def step_flags(infos: dict, reward: np.ndarray, terminated: np.ndarray, truncate
         value, present = _info_column(infos, key, done)
         success = np.where(present, value & terminated, success)
     return penalty, success
+
+
+def learning_signals(infos: dict, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray):
+    """([N] float32 reward, [N] bool terminated) of one vector step as the agent learns from them:
+    an env's `info["learning_reward"]` (Atari's clipped reward) where it gives one, and terminal
+    also where `info["life_lost"]` (`qlearn.envs.atari`); else the step's own."""
+    done = terminated | truncated
+    clipped, present = _info_column(infos, "learning_reward", done, np.float32)
+    life_lost, _ = _info_column(infos, "life_lost", done)
+    return np.where(present, clipped, reward).astype(np.float32), terminated | life_lost
 
 
 def act_uniforms(rng: np.random.Generator, agent, n_lanes: int, n_envs: int) -> np.ndarray:
