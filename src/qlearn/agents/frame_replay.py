@@ -118,6 +118,32 @@ def stacked_frames(buffer: FrameReplay, rows, envs, ages, stack: int) -> jax.Arr
     return jnp.moveaxis(frames, 1, -1)
 
 
+def drawn_pairs(buffer: FrameReplay, uniforms, stack: int):
+    """(rows [B], envs [B], ages [B]) int32 drawn uniformly over the drawable (row, env) pairs
+    with `uniforms` [B] in [0, 1), oldest first; and whether any is drawable (bool)."""
+    first, count = drawable_ages(buffer, stack)
+    n_pairs = jnp.maximum(count * buffer.num_envs, 1)
+    u = jnp.asarray(uniforms, jnp.float32)
+    pair = jnp.minimum(jnp.floor(u * n_pairs.astype(jnp.float32)).astype(jnp.int32), n_pairs - 1)
+    ages = first + pair // buffer.num_envs
+    rows = (_oldest_row(buffer) + ages) % buffer.num_rows
+    return rows, pair % buffer.num_envs, ages, count > 0
+
+
+def frame_batch(buffer: FrameReplay, rows, envs, ages, gamma, stack: int) -> tuple[NStepBatch, jax.Array]:
+    """(the one-step batch of the transitions at (rows, envs), weights [B]: 0 for a time-limit end)."""
+    obs = stacked_frames(buffer, rows, envs, ages, stack)
+    following = buffer.frames[(rows + 1) % buffer.num_rows, envs]          # [B, H, W]
+    terminated, truncated = buffer.terminated[rows, envs], buffer.truncated[rows, envs]
+    next_obs = jnp.concatenate([obs[..., 1:], following[..., None]], axis=-1)
+    next_obs = jnp.where((terminated | truncated)[:, None, None, None], obs, next_obs)
+    weights = jnp.where(truncated & ~terminated, 0.0, 1.0).astype(jnp.float32)
+    discount = jnp.where(terminated, 0.0, jnp.asarray(gamma, jnp.float32)).astype(jnp.float32)
+    batch = NStepBatch(obs=obs, action=buffer.action[rows, envs], reward=buffer.reward[rows, envs],
+                       next_obs=next_obs, discount=discount, terminated=terminated, truncated=truncated)
+    return batch, weights
+
+
 def frame_replay_sample(buffer: FrameReplay, batch_size: int, uniforms, gamma, stack: int):
     """A one-step batch of `batch_size` transitions drawn uniformly with `uniforms` [B] in [0, 1).
 
@@ -125,20 +151,7 @@ def frame_replay_sample(buffer: FrameReplay, batch_size: int, uniforms, gamma, s
         (batch, None, weights [B] float32): an `NStepBatch` (obs, next_obs [B, H, W, S] uint8),
         no priority index, weights 1 (0 for a time-limit end, and all 0 while nothing is drawable).
     """
-    first, count = drawable_ages(buffer, stack)
-    n_pairs = jnp.maximum(count * buffer.num_envs, 1)
-    u = jnp.asarray(uniforms, jnp.float32)
-    pair = jnp.minimum(jnp.floor(u * n_pairs.astype(jnp.float32)).astype(jnp.int32), n_pairs - 1)
-    ages = first + pair // buffer.num_envs
-    rows = (_oldest_row(buffer) + ages) % buffer.num_rows
-    envs = pair % buffer.num_envs
-    obs = stacked_frames(buffer, rows, envs, ages, stack)
-    following = buffer.frames[(rows + 1) % buffer.num_rows, envs]          # [B, H, W]
-    terminated, truncated = buffer.terminated[rows, envs], buffer.truncated[rows, envs]
-    next_obs = jnp.concatenate([obs[..., 1:], following[..., None]], axis=-1)
-    next_obs = jnp.where((terminated | truncated)[:, None, None, None], obs, next_obs)
-    weights = jnp.where((count > 0) & ~(truncated & ~terminated), 1.0, 0.0).astype(jnp.float32)
-    discount = jnp.where(terminated, 0.0, jnp.asarray(gamma, jnp.float32)).astype(jnp.float32)
-    batch = NStepBatch(obs=obs, action=buffer.action[rows, envs], reward=buffer.reward[rows, envs],
-                       next_obs=next_obs, discount=discount, terminated=terminated, truncated=truncated)
-    return batch, None, weights
+    del batch_size  # the uniforms' length
+    rows, envs, ages, any_drawable = drawn_pairs(buffer, uniforms, stack)
+    batch, weights = frame_batch(buffer, rows, envs, ages, gamma, stack)
+    return batch, None, jnp.where(any_drawable, weights, 0.0)
