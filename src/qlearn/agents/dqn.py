@@ -186,6 +186,13 @@ class DQNAgent:
         return self.config.num_envs
 
     @property
+    def skips_idle_rounds(self) -> bool:
+        """Whether the host loop skips a learn round in which no lane is `ready` (see
+        `host_deep_loop.learns_now`): for stacked frames, whose Nature CNN makes each of the
+        discarded gradient steps before `learning_starts` cost as much as a real one."""
+        return self.stacks_frames
+
+    @property
     def stacks_frames(self) -> bool:
         """Whether observations are stacked uint8 frames (Atari's), replayed a frame at a time
         (`qlearn.agents.frame_replay`)."""

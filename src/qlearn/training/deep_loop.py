@@ -56,6 +56,9 @@ def learn_round(agent, state, active, update_noise=None):
     with; None (the host loop) lets each step draw them from the state's key.
     """
     state = agent.update_target(state)
+    if update_noise is None and agent.config.gradient_steps == 1:
+        # No loop around one step: inside one, XLA's CPU backend ran a Nature CNN step 8x slower.
+        return agent.update(state, active)
     if update_noise is None:
         return jax.lax.fori_loop(0, agent.config.gradient_steps, lambda _, s: agent.update(s, active), state)
     steps = lambda s: jax.lax.scan(lambda s, u: (agent.update(s, active, u), None), s, update_noise)[0]  # noqa: E731

@@ -17,6 +17,7 @@ Sub-env `l * E + e` is env `e` of lane `l`; the result's arrays have the native 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Any, Callable
 
@@ -53,10 +54,20 @@ def make_host_step(agent) -> Callable:
 
     def step(states, transitions, learning, learn_now, obs, u):
         states = observe(states, transitions)
-        states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning)
+        if isinstance(learn_now, bool):  # one program of the two (stacked frames, below)
+            states = learn(states, learning) if learn_now else states
+        else:
+            states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning)
         return states, jax.vmap(act_envs)(states, obs, u)
 
-    return jax.jit(step, donate_argnums=0)
+    if not getattr(agent, "stacks_frames", False):
+        return jax.jit(step, donate_argnums=0)
+    # Stacked frames: XLA's CPU backend ran the Nature CNN's gradient step 7x slower inside a
+    # `lax.cond` branch (720 ms against 100), so the steps that learn and those that do not are
+    # two programs, chosen on the host.
+    programs = {flag: jax.jit(functools.partial(step, learn_now=flag), donate_argnums=0) for flag in (False, True)}
+    return lambda states, transitions, learning, learn_now, obs, u: programs[bool(learn_now)](
+        states, transitions, learning, obs=obs, u=u)
 
 
 def idle_transitions(obs: np.ndarray, n_lanes: int, n_envs: int, agent) -> Transition:
