@@ -151,6 +151,23 @@ PRESETS.update(PQN_PRESETS)
 # TD3's and SAC's presets (a module of their own: qlearn.continuous_presets).
 PRESETS.update(CONTINUOUS_PRESETS)
 
+# -- Atari (issue 20) ------------------------------------------------------------------------------
+# The Nature DQN's recipe as rl-baselines3-zoo's hyperparams/dqn.yml gives it for atari (Mnih et al.
+# 2015: the same buffer scale, rate, batch, target period and exploration): buffer 100k, Adam 1e-4,
+# batch 32, learning from 100k steps, target copied every 1,000, a gradient step every 4 env steps,
+# epsilon 1 -> 0.01 over 10% of the budget, on 10M frames (2.5M agent steps of 4 frames each;
+# the zoo's 1e7 counts agent steps). The network is the Nature CNN (picked for the stacked
+# frames); the preprocessing is `qlearn.envs.atari`'s. Evaluations are few and short: each greedy
+# Atari episode is thousands of steps. A GPU job (see the chapter-8 tutorial).
+PRESETS["atari"] = {
+    "algos": ("dqn",),
+    "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.01, "steps": 2_500_000, "episodes": 10_000_000,
+              "eval_every": 250_000, "solve_episodes": 10, "eval_episodes": 30},
+    "dqn": {"buffer_size": 100_000, "learning_rate": 1e-4, "batch_size": 32, "learning_starts": 100_000,
+            "target_update": 1000, "train_frequency": 4, "gradient_steps": 1, "exploration_fraction": 0.1,
+            "max_grad_norm": 10.0, "loss": "huber", "double": False, "n_step": 1},
+}
+
 # The preset `--algo dqn` uses on an env when no DQN option is given.
 DEFAULT_PRESETS = {"CartPole-v1": "cartpole", "MountainCar-v0": "mountaincar", "Acrobot-v1": "acrobot"}
 # ... and `--algo pqn`.
@@ -201,7 +218,9 @@ def default_preset(algo: str, env: str) -> str | None:
     """The preset `qlearn train ENV --algo ALGO` uses when no replay or network option is given
     (None: the algo's defaults)."""
     if algo == "dqn":
-        return DEFAULT_PRESETS.get(env)
+        from qlearn.extras import is_ale_id  # no JAX; gymnasium only when an id is asked about
+
+        return DEFAULT_PRESETS.get(env) or ("atari" if is_ale_id(env) else None)
     if algo == "pqn":
         return DEFAULT_PQN_PRESETS.get(env)
     return DEFAULT_CONTINUOUS_PRESETS.get((algo, env))

@@ -139,3 +139,29 @@ def test_breakout_steps_as_gymnasiums_preprocessing_and_frame_stack():
         lives = info["lives"]
     assert my_info["life_lost"] and not my_end, "a random Breakout player loses a life within 2,000 steps"
     assert step > 10
+
+
+@pytest.mark.slow
+def test_a_breakout_dqn_trains_end_to_end_with_the_conv_network_and_the_frame_replay():
+    pytest.importorskip("ale_py", reason="ale-py is not installed (pip install 'qlearn[atari]')")
+    pytest.importorskip("cv2", reason="OpenCV is not installed (pip install 'qlearn[atari]')")
+    import qlearn
+    from qlearn.agents.conv_networks import NatureCNN
+
+    result = qlearn.train(env="ALE/Breakout-v5", algo="dqn", seeds=1, steps=1400, episodes=10**6, buffer_size=2000,
+                          learning_starts=1000, batch_size=32, train_frequency=4, target_update=200, epsilon=1.0,
+                          epsilon_min=0.1, eval_every=1400, solve_episodes=1)
+    agent = result.lanes.agent
+    assert isinstance(result.agent.network, NatureCNN)
+    # Learn rounds after the iterations ending at steps 1000, 1004, ..., 1400.
+    assert int(agent.step[0]) == 1400 and int(agent.updates[0]) == 101
+    assert agent.buffer.frames.shape == (1, 2000, 1, 84, 84) and int(agent.buffer.size[0]) == 1400
+    assert set(np.unique(np.asarray(agent.buffer.reward[0, :1400]))) <= {-1.0, 0.0, 1.0}
+    # A random player loses lives (terminal for learning) far more often than it ends games.
+    lives_lost = int(np.asarray(agent.buffer.terminated[0, :1400]).sum())
+    metrics = np.asarray(result.lanes.metrics[0])
+    games = int((metrics[:, 1] > 0).sum())  # episodes as reported: whole games
+    assert games >= 1 and lives_lost >= 4 * games
+    returns = metrics[:games, 0]
+    assert np.all(returns >= 0) and np.all(returns == np.round(returns))  # Breakout's own points
+    assert np.isfinite(float(agent.loss[0]))
