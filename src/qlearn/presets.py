@@ -161,7 +161,7 @@ PRESETS.update(CONTINUOUS_PRESETS)
 # Atari episode is thousands of steps. A GPU job (see the chapter-8 tutorial).
 PRESETS["atari"] = {
     "algos": ("dqn",),
-    "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.01, "steps": 2_500_000, "episodes": 10_000_000,
+    "train": {"gamma": 0.99, "epsilon": 1.0, "epsilon_min": 0.01, "steps": 2_500_000, "episodes": 100_000,
               "eval_every": 250_000, "solve_episodes": 10, "eval_episodes": 30},
     "dqn": {"buffer_size": 100_000, "learning_rate": 1e-4, "batch_size": 32, "learning_starts": 100_000,
             "target_update": 1000, "train_frequency": 4, "gradient_steps": 1, "exploration_fraction": 0.1,

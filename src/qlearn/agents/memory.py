@@ -84,5 +84,6 @@ def check_dqn_memory(config, spec, network, lanes: int = 1) -> None:
         parts.append(f"a network of {parameters:,.0f} parameters ({limits.format_bytes(weights)} with its copies)")
     lane_text = f"{lanes:,} lanes (seeds x grid points) of " if lanes > 1 else ""
     hint = ("give a smaller --buffer-size" if config.replay else "give fewer --num-envs or --train-frequency")
-    hint += " or smaller --hidden layers" + (", or fewer seeds" if lanes > 1 else "")
+    hint += ("" if is_stacked_frames(spec.obs_shape) else " or smaller --hidden layers") + (
+        ", or fewer seeds" if lanes > 1 else "")
     limits.check_fits((buffer + weights) * lanes, f"a DQN with {lane_text}{' and '.join(parts) or 'its state'}", hint)
