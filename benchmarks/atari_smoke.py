@@ -10,7 +10,7 @@ included in its process time); torch runs on one thread. The target is qlearn >=
 
 Needs qlearn[atari] and, for the peer, `pip install torch==2.13.0 stable-baselines3`.
 
-    python benchmarks/atari_smoke.py [--steps 20000] [--skip-sb3] [--json]
+    python benchmarks/atari_smoke.py [--steps 20000] [--quick] [--skip-sb3] [--json]
     python benchmarks/atari_smoke.py --side qlearn|sb3 [--steps N]     (one side, one JSON line)
 """
 
@@ -85,10 +85,13 @@ def one_side(side: str, steps: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--quick", action="store_true", help="1,200 steps: a smoke test of the benchmark itself")
     parser.add_argument("--side", choices=("qlearn", "sb3"))
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.quick:
+        args.steps = 1200
     if args.side:
         print(json.dumps((qlearn_side if args.side == "qlearn" else sb3_side)(args.steps)))
         return

@@ -174,3 +174,13 @@ def test_algorithmic_tabular_quick():
     rows = json.loads(done.stdout)["rows"]
     assert [(row["task"], row["k"], row["n_states"]) for row in rows] == [("Copy-v0", 0, 6), ("Copy-v0", 1, 126)]
     assert all(0 <= row["seeds_solved"] <= 4 and row["median_min_length"] >= 2 for row in rows)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not importable("ale_py", "cv2"), reason="needs qlearn[atari]")
+def test_atari_smoke_quick():
+    done = run_benchmark("atari_smoke.py", "--quick", "--skip-sb3", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout)
+    assert out["qlearn"]["network"] == "NatureCNN" and out["qlearn"]["updates"] == 51  # steps 1000, 1004, ..., 1200
+    assert out["qlearn"]["learn_seconds"] > 0
