@@ -50,8 +50,10 @@ def test_an_ale_id_resolves_to_a_host_env_with_gymnasiums_spaces():
     assert made["before"] is False  # Gymnasium 1.x knows ALE ids only once ale-py is imported
     assert made["host"] and made["id"] == "ALE/Pong-v5"
     assert made["n_actions"] == made["gym_actions"] == 6
-    assert made["obs_shape"] == made["gym_obs"] == [210, 160, 3] and made["obs"] == [[210, 160, 3], "uint8"]
-    assert made["old_id"] == [210, 160, 3]
+    # The screens [210, 160, 3] train as the DQN papers' 4 stacked 84x84 gray frames (qlearn.envs.atari).
+    assert made["gym_obs"] == [210, 160, 3]
+    assert made["obs_shape"] == [84, 84, 4] and made["obs"] == [[84, 84, 4], "uint8"]
+    assert made["old_id"] == [84, 84, 4]
 
 
 def test_the_cli_accepts_an_ale_id_before_jax_starts():
