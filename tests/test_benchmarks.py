@@ -183,3 +183,10 @@ def test_minatar_breakout_quick():
     r = json.loads(done.stdout)
     assert r["steps"] == 3000 and r["wall"] > 0 and len(r["per_seed"]) == 1
     assert 0 <= r["random"] < 2 and r["ratio"] == pytest.approx(r["greedy"] / r["random"])
+@pytest.mark.skipif(not importable("ale_py", "cv2"), reason="needs qlearn[atari]")
+def test_atari_smoke_quick():
+    done = run_benchmark("atari_smoke.py", "--quick", "--skip-sb3", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout)
+    assert out["qlearn"]["network"] == "NatureCNN" and out["qlearn"]["updates"] == 51  # steps 1000, 1004, ..., 1200
+    assert out["qlearn"]["learn_seconds"] > 0

@@ -1,4 +1,5 @@
-"""MinAtar's convolutional Q-network: its sizes, the DQN's choice of it, and a saved run that reloads."""
+"""MinAtar's convolutional Q-network (MinAtarCNN): its sizes, the DQN's choice of it, and a saved run that reloads
+(the Nature DQN's network: test_nature_cnn.py)."""
 
 from __future__ import annotations
 

@@ -26,6 +26,7 @@ Sub-env `l * E + e` is env `e` of lane `l`; the result's arrays have the native 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Any, Callable
 
@@ -40,7 +41,7 @@ from qlearn.training.chunks import chunk_entry
 from qlearn.training.config import METRIC_COLUMNS
 from qlearn.training.deep_loop import NO_STEP_LIMIT, learn_round
 from qlearn.training.host_envs import (act_uniforms, action_dtype, batched_act, final_obs, flat_actions, host_rollouts,
-                                       lane_envs, obs_array, step_flags, vector_env)
+                                       lane_envs, learning_signals, obs_array, step_flags, vector_env)
 from qlearn.training.lanes import Lane, initial_agent_states
 from qlearn.training.result import TrainResult
 
@@ -80,10 +81,21 @@ def make_host_step(agent) -> Callable:
                                  terminated=terminated > 0, truncated=truncated > 0,
                                  next_action=jnp.full(reward.shape, -1, jnp.int32), mask=mask)
         states = observe(states, transitions)
-        states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning[:, 0] > 0)
+        learning = learning[:, 0] > 0
+        if isinstance(learn_now, bool):  # one program of the two (stacked frames, below)
+            states = learn(states, learning) if learn_now else states
+        else:
+            states = jax.lax.cond(learn_now, learn, lambda s, _: s, states, learning)
         return states, next_obs, jax.vmap(act_envs)(states, next_obs, u)
 
-    return jax.jit(step, donate_argnums=0)
+    if not getattr(agent, "stacks_frames", False):
+        return jax.jit(step, donate_argnums=0)
+    # Stacked frames: XLA's CPU backend ran the Nature CNN's gradient step 7x slower inside a
+    # `lax.cond` branch (720 ms against 100), so the steps that learn and those that do not are
+    # two programs, chosen on the host.
+    programs = {flag: jax.jit(functools.partial(step, learn_now=flag), donate_argnums=0) for flag in (False, True)}
+    return lambda states, obs, actions, obs_pair, numbers, learn_now: programs[bool(learn_now)](
+        states, obs, actions, obs_pair, numbers)
 
 
 def step_numbers(reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, mask: np.ndarray,
@@ -145,10 +157,12 @@ def env_step(run: HostRun, active: np.ndarray, n_envs: int) -> tuple[np.ndarray,
     penalty, success = step_flags(infos, reward, terminated, truncated)
     live = np.repeat(active, n_envs)
     record(run, reward, terminated, truncated, penalty, success, live, n_envs)
+    # The episode's metrics take the env's own; the agent learns from clipped rewards, lost lives (Atari).
+    learned_reward, learned_terminal = learning_signals(infos, reward, terminated, truncated)
     lanes = lambda x: x.reshape(n_lanes, n_envs, *x.shape[1:])  # noqa: E731
     obs_pair = lanes(np.stack((final_obs(next_obs, infos, terminated | truncated), next_obs), axis=1))
     run.obs = next_obs
-    return obs_pair, (lanes(reward), lanes(terminated), lanes(truncated), lanes(live))
+    return obs_pair, (lanes(learned_reward), lanes(learned_terminal), lanes(truncated), lanes(live))
 
 
 def record(run: HostRun, reward, terminated, truncated, penalty, success, live, n_envs: int) -> None:
