@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from qlearn.agents.conv_networks import NatureCNN, nature_cnn_parameters
+from qlearn.agents.conv_networks import MinAtarCNN, NatureCNN, nature_cnn_parameters
 from qlearn.agents.dqn import DQNAgent
 from qlearn.agents.dqn_config import DQNConfig
 from qlearn.agents.memory import check_dqn_memory, dqn_lane_bytes
@@ -58,8 +58,8 @@ def test_the_dqn_picks_the_nature_cnn_for_stacked_frames_only():
     assert isinstance(DQNAgent(DQNConfig(buffer_size=1000), ATARI).network, NatureCNN)
     vector = dataclasses.replace(ATARI, obs_shape=(8,))
     assert isinstance(DQNAgent(DQNConfig(buffer_size=1000), vector).network, MLP)
-    minatar_like = dataclasses.replace(ATARI, obs_shape=(10, 10, 4))  # not 84x84 frames
-    assert isinstance(DQNAgent(DQNConfig(buffer_size=1000), minatar_like).network, MLP)
+    minatar_like = dataclasses.replace(ATARI, obs_shape=(10, 10, 4))  # not 84x84 frames: MinAtar's network
+    assert isinstance(DQNAgent(DQNConfig(buffer_size=1000), minatar_like).network, MinAtarCNN)
 
 
 def test_stacked_frames_refuse_what_the_frame_replay_does_not_do():
