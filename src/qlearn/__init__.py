@@ -82,8 +82,9 @@ _PUBLIC = {
 __getattr__, __dir__ = _lazy_names(__name__, _PUBLIC, remember=True)
 
 
-def evaluate(run, episodes: int = 1000, seed: int = 0) -> dict:
-    """Greedy evaluation of a `TrainResult`, a loaded run or a run folder path (see `qlearn.evaluation`)."""
+def evaluate(run, episodes: int | None = None, seed: int = 0) -> dict:
+    """Greedy evaluation of a `TrainResult`, a loaded run or a run folder path, `episodes` per seed
+    (None: 1,000 on a native env, 100 on a host env; see `qlearn.evaluation.evaluate`)."""
     runs = _importlib.import_module("qlearn.runs")  # through the table's mechanism: the facade imports nothing
     if isinstance(run, (str, _os.PathLike)):
         run = runs.load(run)

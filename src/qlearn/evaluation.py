@@ -301,8 +301,9 @@ def _evaluate_states(env, agent, agent_states, *, episodes, seed, max_abs_dq, ga
     return EvaluationReport(**report)
 
 
-def evaluate(result, episodes: int = 1000, seed: int = 0) -> "EvaluationReport":
-    """Evaluate a `TrainResult` (or a loaded run): greedy play per seed and overall.
+def evaluate(result, episodes: int | None = None, seed: int = 0) -> "EvaluationReport":
+    """Evaluate a `TrainResult` (or a loaded run): greedy play per seed and overall, `episodes` per
+    seed (None: the env's default size, `default_eval_episodes`: 1,000 native, 100 on a host env).
 
     Returns an `EvaluationReport` (a read-only mapping; `to_dict()` for JSON): `mean_return`, `success_rate`, `mean_length` (and `per_seed_*` lists, one
     entry per lane); for exact tabular envs `exact_mean_return`, `per_seed_exact_mean_return`,
@@ -317,6 +318,7 @@ def evaluate(result, episodes: int = 1000, seed: int = 0) -> "EvaluationReport":
     flatter it.
     """
     last = result.chunk_log[-1] if result.chunk_log else {}
+    episodes = default_eval_episodes(result.env) if episodes is None else episodes
     return evaluate_states(result.env, result.agent, result.evaluation_states, episodes=episodes, seed=seed,
                            max_abs_dq=last.get("max_abs_dq_per_lane"),
                            program=getattr(result, "evaluation_in_background", None))

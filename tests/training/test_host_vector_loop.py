@@ -104,6 +104,16 @@ def test_evaluation_after_training_plays_the_host_default(tmp_path):
     assert json.loads((out / "run.json").read_text())["config"]["eval_episodes"] == HOST_EVAL_EPISODES
 
 
+def test_evaluate_from_python_plays_the_envs_default_size():
+    """`qlearn.evaluate(result)` and `Run.evaluate()` without `episodes` play 100 greedy episodes
+    per seed on a host env (Gymnasium's CartPole stepped on the host) and 1,000 on a native one."""
+    host = qlearn.train(env=qlearn.make(gymnasium.make("CartPole-v1")), algo="random", seeds=1, episodes=2)
+    assert qlearn.evaluate(host)["episodes"] == HOST_EVAL_EPISODES
+    native = qlearn.train(env="CartPole-v1", algo="random", seeds=1, episodes=2)
+    assert qlearn.evaluate(native)["episodes"] == NATIVE_EVAL_EPISODES
+    assert qlearn.evaluate(native, episodes=7)["episodes"] == 7
+
+
 def test_num_envs_bad_values_are_sentences():
     runner = CliRunner()
     for value, says in (("0", "num_envs must be a whole number >= 1, got 0."),

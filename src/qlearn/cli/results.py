@@ -63,12 +63,13 @@ def print_timing(summary: dict[str, Any]) -> None:
 @timed
 def eval_command(
     run: Path = typer.Argument(..., help=RUN_HELP),
-    episodes: int = typer.Option(1000, help="Greedy evaluation episodes per seed."),
+    episodes: Optional[int] = typer.Option(None, help="Greedy evaluation episodes per seed (default: 1,000; "
+                                                     "100 on a Gymnasium env stepped on the host)."),
     seed: int = typer.Option(1, help="Random seed of the evaluation episodes."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Evaluate a saved run's greedy policy again, per seed and overall."""
-    if episodes < 1:
+    if episodes is not None and episodes < 1:
         raise QlearnError(f"--episodes must be at least 1, got {episodes}.")
     _api.read_record(run)  # a missing or foreign folder is refused before JAX starts
     runs = _api.runs()

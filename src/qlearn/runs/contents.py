@@ -312,7 +312,7 @@ def load_checkpoint(path: Path, config: TrainConfig, env, agents, record: dict[s
         return checkpoints.read(path, template, params, (record or {}).get("chunks"))
 
 
-def evaluate_run(run, episodes: int = 1000, seed: int = 0):
+def evaluate_run(run, episodes: int | None = None, seed: int = 0):
     """`qlearn.evaluation.evaluate` of a TrainResult or a LoadedRun (both have env, agent,
     evaluation_states and chunk_log)."""
     from qlearn.evaluation import evaluate

@@ -113,9 +113,10 @@ class Run:
     summary: RunSummary
     result: Any
 
-    def evaluate(self, episodes: int = 1000, seed: int = 0):
-        """A fresh greedy evaluation of the trained lanes (`qlearn.evaluation.evaluate`)."""
-        from qlearn.evaluation import default_eval_episodes, evaluate
+    def evaluate(self, episodes: int | None = None, seed: int = 0):
+        """A fresh greedy evaluation of the trained lanes (`qlearn.evaluation.evaluate`; None: the
+        env's default size, 1,000 episodes per seed native and 100 on a host env)."""
+        from qlearn.evaluation import evaluate
 
         return evaluate(self.result, episodes=episodes, seed=seed)
 
