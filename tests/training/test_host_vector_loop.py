@@ -105,7 +105,7 @@ def test_evaluation_after_training_plays_the_host_default(tmp_path):
 
 
 def test_evaluate_from_python_plays_the_envs_default_size():
-    """`qlearn.evaluate(result)` and `Run.evaluate()` without `episodes` play 100 greedy episodes
+    """`qlearn.evaluate(result)` without `episodes` plays 100 greedy episodes
     per seed on a host env (Gymnasium's CartPole stepped on the host) and 1,000 on a native one."""
     host = qlearn.train(env=qlearn.make(gymnasium.make("CartPole-v1")), algo="random", seeds=1, episodes=2)
     assert qlearn.evaluate(host)["episodes"] == HOST_EVAL_EPISODES
