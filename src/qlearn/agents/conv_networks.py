@@ -97,6 +97,7 @@ def minatar_cnn_activations(described: dict, obs_shape: Sequence[int]) -> int:
 
 
 # -- Atari: the Nature DQN ------------------------------------------------------------------------
+NATURE_CNN_KIND = "nature-cnn"
 # What the Atari preprocessing hands the agent: 84x84 gray frames, the newest 4 stacked last.
 ATARI_OBS_SHAPE = (84, 84, 4)
 # (features, kernel, stride) of the three convolutions, and the dense layer's units (the paper's).
@@ -129,6 +130,16 @@ class NatureCNN(nn.Module):
         value = nn.Dense(1, name="value")(x)
         advantage = nn.Dense(self.n_actions, name="advantage")(x)
         return value + advantage - advantage.mean(axis=-1, keepdims=True)
+
+
+def describe_nature_cnn(network: NatureCNN) -> dict:
+    """network.json's description of `network` (what `build_nature_cnn` rebuilds)."""
+    return {"kind": NATURE_CNN_KIND, "n_actions": network.n_actions, "hidden": [], "dueling": network.dueling}
+
+
+def build_nature_cnn(described: dict) -> NatureCNN:
+    """The NatureCNN a `describe_nature_cnn` dict describes."""
+    return NatureCNN(n_actions=described["n_actions"], dueling=described.get("dueling", False))
 
 
 def is_stacked_frames(obs_shape) -> bool:

@@ -12,7 +12,7 @@ import math
 
 import qlearn.limits as limits
 from qlearn.agents.conv_networks import (
-    MINATAR_CNN_KIND, is_stacked_frames, minatar_cnn_activations, minatar_cnn_parameters, nature_cnn_activations,
+    MINATAR_CNN_KIND, NATURE_CNN_KIND, is_stacked_frames, minatar_cnn_activations, minatar_cnn_parameters, nature_cnn_activations,
     nature_cnn_parameters)
 from qlearn.agents.networks import network_config
 
@@ -34,7 +34,7 @@ def network_parameters(network, n_inputs: int, obs_shape: tuple[int, ...] = ()) 
     n_actions = described["n_actions"] * described.get("atoms", 1)
     if described["kind"] == "linear":
         return float(n_inputs) * n_actions
-    if described["kind"] == "nature-cnn":
+    if described["kind"] == NATURE_CNN_KIND:
         return nature_cnn_parameters(n_actions, dueling=described["dueling"])
     hidden = [int(units) for units in described["hidden"]]
     body = limits.dense_parameters([n_inputs, *hidden])
@@ -57,7 +57,7 @@ def activation_bytes(config, network, obs_shape: tuple[int, ...] = ()) -> float:
     widths = sum(described.get("hidden", ())) if described else 0
     if described and described["kind"] == MINATAR_CNN_KIND:  # conv branch: the feature maps too
         widths = minatar_cnn_activations(described, obs_shape)
-    if described and described["kind"] == "nature-cnn":
+    if described and described["kind"] == NATURE_CNN_KIND:
         widths = nature_cnn_activations()
     batch = config.learning_batch()
     return float(batch) * widths * limits.FLOAT32 * 3 * 2

@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from qlearn.agents.conv_networks import (
-    MinAtarCNN, NatureCNN, describe_minatar_cnn, is_small_image, is_stacked_frames, minatar_cnn_for)
+    MinAtarCNN, NatureCNN, describe_minatar_cnn, describe_nature_cnn, is_small_image, is_stacked_frames,
+    minatar_cnn_for)
 from qlearn.agents.distributional import expected_values
 from qlearn.agents.keras_network import KerasQNetwork  # noqa: F401  (keras itself loads only when used)
 from qlearn.errors import QlearnError
@@ -123,12 +124,10 @@ def encode_observations(obs: jax.Array, n_states: int | None) -> jax.Array:
 
 
 def build_network(n_actions: int, hidden: Sequence[int], dueling: bool = False, linear: bool = False,
-                  layer_norm: bool = False, distributional: dict | None = None, conv: str | None = None):
+                  layer_norm: bool = False, distributional: dict | None = None):
     """The built-in network of a config: `Linear`, an `MLP`, or a distributional MLP
-    (`distributional`: {"kind": "c51" or "qr", "atoms", "v_min", "v_max"}), with its sizes checked;
-    `conv` names a convolutional network for image observations ("nature-cnn", which has no `hidden`)."""
-    if conv == "nature-cnn":
-        return NatureCNN(n_actions=n_actions, dueling=dueling)
+    (`distributional`: {"kind": "c51" or "qr", "atoms", "v_min", "v_max"}), with its sizes checked
+    (the convolutional ones: `qlearn.agents.conv_networks`)."""
     if linear:
         return Linear(n_actions=n_actions)
     if not hidden or any(int(units) < 1 for units in hidden):
@@ -148,7 +147,7 @@ def config_network(config, n_actions: int, obs_shape: Sequence[int] = ()):
         if config.distributional is not None:
             raise QlearnError(f"--distributional {config.distributional} has no convolutional network for image "
                               "observations yet; leave --distributional out for the Nature DQN's network.")
-        return build_network(n_actions, (), config.dueling, conv="nature-cnn")
+        return NatureCNN(n_actions=n_actions, dueling=config.dueling)
     distributional = None
     if config.distributional is not None:
         distributional = {"kind": config.distributional, "atoms": config.atoms, "v_min": config.v_min,
@@ -171,5 +170,5 @@ def network_config(network) -> dict | None:
     if isinstance(network, MinAtarCNN):  # conv branch
         return describe_minatar_cnn(network)
     if isinstance(network, NatureCNN):  # conv
-        return {"kind": "nature-cnn", "n_actions": network.n_actions, "hidden": [], "dueling": network.dueling}
+        return describe_nature_cnn(network)
     return None

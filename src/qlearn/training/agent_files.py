@@ -96,7 +96,7 @@ def load_network(path: Path, template, agents, env, params: str = "best"):
 
 def saved_network(path: Path, spec=None):
     """The built-in network network.json describes (for the env `spec` when given: its actions)."""
-    from qlearn.agents.conv_networks import MINATAR_CNN_KIND, build_minatar_cnn
+    from qlearn.agents.conv_networks import MINATAR_CNN_KIND, NATURE_CNN_KIND, build_minatar_cnn, build_nature_cnn
     from qlearn.agents.networks import build_network
 
     info_path = path / "network.json"
@@ -116,12 +116,14 @@ def saved_network(path: Path, spec=None):
                           f"env {spec.id} has {spec.n_actions}; the run folder is damaged.")
     if described["kind"] == MINATAR_CNN_KIND:  # conv branch
         return build_minatar_cnn(described)
+    if described["kind"] == NATURE_CNN_KIND:
+        return build_nature_cnn(described)
     distributional = None
     if described["kind"] in ("c51", "qr"):
         distributional = {name: described[name] for name in ("kind", "atoms", "v_min", "v_max")}
     return build_network(described["n_actions"], tuple(described.get("hidden", ())), described.get("dueling", False),
                          linear=described["kind"] == "linear", layer_norm=described.get("layer_norm", False),
-                         distributional=distributional, conv="nature-cnn" if described["kind"] == "nature-cnn" else None)
+                         distributional=distributional)
 
 
 def _is_network_description(described) -> bool:
