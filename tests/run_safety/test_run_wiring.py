@@ -32,9 +32,9 @@ def child_env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(SRC)}
 
 
-def qlearn(*args: str, **options) -> subprocess.Popen:
+def qlearn(*args: str, env: dict[str, str] | None = None, **options) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "qlearn.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=child_env(), **options)
+                            stderr=subprocess.PIPE, text=True, env=env or child_env(), **options)
 
 
 @pytest.fixture(scope="module")
@@ -141,9 +141,11 @@ def test_a_full_disk_keeps_the_finished_trainings_checkpoint_and_resumes(tmp_pat
 def test_repeated_ctrl_c_while_compiling_never_crashes_nor_claims_a_save(tmp_path):
     # main: two quick Ctrl-Cs during compilation said "every finished chunk is saved" over an
     # empty folder, and sometimes the process died with SIGSEGV.
+    # A private, empty program cache keeps the compile cold: with the shared cache warmed by earlier
+    # tests, CI's child finished its first chunk before the signals came, and (rightly) said so.
     folder = tmp_path / "run"
     child = qlearn("train", "CartPole-v1", "--algo", "dqn", "--steps", "20000", "--seeds", "2", "--out", str(folder),
-                   "--json")
+                   "--json", env={**child_env(), "QLEARN_CACHE_DIR": str(tmp_path / "cache")})
     deadline = time.monotonic() + 120
     while not lock_path(folder).exists():  # the folder is locked: compiling is about to start
         assert child.poll() is None and time.monotonic() < deadline, child.stderr.read()
@@ -153,7 +155,8 @@ def test_repeated_ctrl_c_while_compiling_never_crashes_nor_claims_a_save(tmp_pat
         time.sleep(0.2)
     out, err = child.communicate(timeout=120)
     assert child.returncode == 130, err
-    assert "Traceback" not in err and "every finished chunk" not in err and "nothing was saved yet" in err
+    assert "Traceback" not in err
+    assert "every finished chunk" not in err and "nothing was saved yet" in err
     assert not folder.exists() and not lock_path(folder).exists()
 
 
