@@ -240,14 +240,19 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
                  summary=f"{action.capitalize()} an experiment")(change())
 
     # The two hot endpoints read their bodies themselves (pydantic-core parses and checks the JSON
-    # in one step) and answer with ready bytes, skipping FastAPI's dependency solving and its
-    # jsonable_encoder; the OpenAPI page still shows their bodies.
-    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"], openapi_extra=_body_doc(DecisionBody))
-    async def decide(name: str, request: Request):
+    # in one step) and answer with ready bytes, skipping FastAPI's jsonable_encoder. They are
+    # answered by plain Starlette routes put first (`_hot_routes`), which skip FastAPI's per-request
+    # dependency solving and exit stack too; the FastAPI routes below only document them.
+    async def decide(request: Request):
+        name = request.path_params["name"]
         await allowed(request, "writer", name)
         body = _parse(DecisionBody, await request.body())
         answers = await service.submit_when_warm("decide", name, [(body.decision_id, body.context)])
         return json_response(answers[0])
+
+    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"], openapi_extra=_body_doc(DecisionBody))
+    async def decide_documented(name: str, request: Request):
+        return await decide(request)
 
     @app.post("/v1/experiments/{name}/decisions/batch", tags=["decisions"])
     async def decide_batch(name: str, body: BatchBody, request: Request):
@@ -256,11 +261,15 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         # Ready bytes: FastAPI's jsonable_encoder took tens of ms for 1,000 answers, on the event loop.
         return json_response({"decisions": await service.submit_when_warm("decide", name, requests)})
 
-    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
-    async def reward(decision_id: str, request: Request):
+    async def reward(request: Request):
         info = await allowed(request, "writer")  # the experiment's own check is the service's
         body = _parse(RewardBody, await request.body())
-        return json_response(await service.submit_when_warm("reward", info, decision_id, body.value))
+        return json_response(await service.submit_when_warm("reward", info, request.path_params["decision_id"],
+                                                            body.value))
+
+    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
+    async def reward_documented(decision_id: str, request: Request):
+        return await reward(request)
 
     @app.get("/v1/experiments/{name}/log", tags=["experiments"])
     async def export_log(name: str, request: Request, format: str = "csv", rewarded: bool = False):
@@ -300,7 +309,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         return await service.submit("call", key_store.rotate_key, key_id, admin)
 
     # Starlette tries routes in order, and FastAPI put its /docs routes first: the hot ones go first.
-    app.router.routes.sort(key=lambda route: getattr(route, "path", "") not in HOT_PATHS)
+    app.router.routes[:0] = _hot_routes({HOT_PATHS[0]: decide, HOT_PATHS[1]: reward})
     app.add_middleware(Middleware, metrics=metrics)
     return app
 
@@ -357,6 +366,20 @@ async def _health(service: Service) -> JSONResponse:
                              "error": f"the database thread did not answer within {HEALTH_TIMEOUT:g} s (the "
                                       f"database is slow or stuck)."}, 503, headers={"Retry-After": "1"})
     return JSONResponse({"status": "ok", "database": "reachable"})
+
+
+def _hot_routes(endpoints: dict) -> list:
+    """Plain Starlette POST routes for `endpoints` (path -> `async def (request)`), left out of the
+    schema: the app's middleware and exception handlers still wrap them, FastAPI's request handler
+    (dependency solving, an exit stack per request: a third of the hot path's time) does not."""
+    from starlette.routing import Route
+
+    class HotRoute(Route):
+        def matches(self, scope):
+            match, child_scope = super().matches(scope)
+            return match, {**child_scope, "route": self}  # as FastAPI's routes do: the metrics' route label
+
+    return [HotRoute(path, endpoint, methods=["POST"], include_in_schema=False) for path, endpoint in endpoints.items()]
 
 
 def json_response(content, status: int = 200) -> Response:

@@ -18,6 +18,11 @@ import time
 
 
 log = logging.getLogger("qlearn.serve.requests")
+# Request ids: a random prefix per process and a counter, 16 hex digits. They only need to be
+# unique in the logs; `secrets.token_hex` per request was a getrandom system call, and each call
+# released the event loop's GIL to the database thread (7% of the loop's samples under load).
+_ID_PREFIX = secrets.token_hex(4)
+_ID_COUNTER = itertools.count()
 LATENCY_BUCKETS = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 
 
@@ -107,7 +112,7 @@ class Middleware:
             return await self.app(scope, receive, send)
         started = time.perf_counter()
         status = [500, False]  # the status sent, and whether the answer has started
-        request_id = secrets.token_hex(8)
+        request_id = f"{_ID_PREFIX}{next(_ID_COUNTER) & 0xFFFFFFFF:08x}"
         header = (b"x-request-id", request_id.encode())
 
         async def sending(message):
