@@ -29,6 +29,13 @@ from qlearn.errors import QlearnError
 
 DEFAULT_SQLITE = "qlearn-serve.sqlite"
 CONNECT_TIMEOUT = 3  # seconds; a reconnecting server retries rather than waits long on one try
+# PostgreSQL's column types of the tables `insert_rows` fills (its arrays are cast to them).
+COLUMN_TYPES = {
+    "decisions": {"decision_id": "text", "experiment_id": "bigint", "time": "double precision", "arm": "integer",
+                  "propensity": "double precision", "served": "text", "context": "text"},
+    "rewards": {"decision_id": "text", "source": "text", "experiment_id": "bigint", "value": "double precision",
+                "time": "double precision", "learn_seq": "bigint"},
+}
 # SQLite's operational errors that mean "not now" rather than "wrong statement".
 SQLITE_OUTAGES = ("readonly", "read-only", "disk", "locked", "unable to open", "full", "i/o")
 
@@ -47,7 +54,8 @@ def parse_url(url: str | None) -> tuple[str, str]:
 
 
 class Database:
-    """A connection with `execute`, `executemany`, `query`, `transaction` and `lock_rows`."""
+    """A connection with `execute`, `executemany`, `insert_rows`, `where_in`, `query`, `transaction`
+    and `lock_rows`."""
 
     def __init__(self, url: str | None = None):
         self.dialect, self.target = parse_url(url)
@@ -98,6 +106,30 @@ class Database:
         else:
             self.connection.executemany(statement, rows)
 
+    def insert_rows(self, table: str, columns: tuple[str, ...], rows, suffix: str = "") -> None:
+        """INSERT `rows` (tuples in `columns` order) into `table`, then `suffix` (an ON CONFLICT
+        clause). PostgreSQL gets one statement over one array per column (`unnest`): executemany
+        cost its server one execution per row, the most of its CPU under load."""
+        rows = list(rows)
+        if not rows:
+            return
+        names = ", ".join(columns)
+        if self.dialect == "sqlite":
+            self.connection.executemany(f"INSERT INTO {table} ({names}) VALUES ({placeholders(len(columns))}) {suffix}",
+                                        rows)
+            return
+        arrays = ", ".join(f"%s::{COLUMN_TYPES[table][column]}[]" for column in columns)
+        self.connection.execute(f"INSERT INTO {table} ({names}) SELECT * FROM unnest({arrays}) {suffix}",
+                                [list(values) for values in zip(*rows)])
+
+    def where_in(self, column: str, values) -> tuple[str, tuple]:
+        """(condition, params) for `column` in `values`: `IN (?, ...)` on SQLite; `= ANY(?)` with
+        one array on PostgreSQL, one statement text for any count, so its prepared plan is reused."""
+        values = list(values)
+        if self.dialect == "postgresql":
+            return f"{column} = ANY(?)", (values,)
+        return f"{column} IN ({placeholders(len(values))})", tuple(values)
+
     def query(self, statement: str, params=()) -> list[tuple]:
         return list(self.execute(statement, params).fetchall())
 
@@ -139,8 +171,8 @@ class Database:
         holds the whole database). Always in id order, so two servers never deadlock."""
         ids = sorted(set(ids))
         if self.dialect == "postgresql" and ids:
-            marks = ",".join("?" * len(ids))
-            self.query(f"SELECT id FROM {table} WHERE id IN ({marks}) ORDER BY id FOR UPDATE", ids)
+            condition, params = self.where_in("id", ids)
+            self.query(f"SELECT id FROM {table} WHERE {condition} ORDER BY id FOR UPDATE", params)
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

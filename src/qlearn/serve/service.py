@@ -30,7 +30,7 @@ import uuid
 import numpy as np
 
 from qlearn.serve import key_store
-from qlearn.serve.database import Database, first_line, is_outage, placeholders
+from qlearn.serve.database import Database, first_line, is_outage
 from qlearn.serve.experiments import ExperimentConfig, check_reward, context_vector
 from qlearn.serve.keys import KeyInfo, Refused, Warming, authorize
 from qlearn.serve.learner import BUCKETS, Learner, precompile_elsewhere, settle_heap
@@ -40,6 +40,8 @@ MAX_BATCH = 2048
 LARGE_BATCH = 64  # decisions in one request that a micro-batch handles after the rest of its work
 KEY_CACHE_SECONDS = 0.5  # a key revoked by another process is refused within this (by this one at once)
 KEY_CACHE_SIZE = 4096  # known keys remembered, least recently used dropped first; unknown ones never
+DECISION_COLUMNS = ("decision_id", "experiment_id", "time", "arm", "propensity", "served", "context")
+REWARD_COLUMNS = ("decision_id", "source", "experiment_id", "value", "time", "learn_seq")
 MIN_PROPENSITY = 5e-4  # a Monte Carlo probability of 0 for an arm that was drawn (half of 1 in 1,000 draws)
 log = logging.getLogger("qlearn.serve")
 
@@ -392,18 +394,22 @@ class Service:
         return kept
 
     # -- experiments and catching up --------------------------------------------------------------
+    def _experiment_rows(self, column: str, values) -> list[tuple]:
+        if not values:
+            return []
+        condition, params = self.db.where_in(column, values)
+        return self.db.query(f"SELECT id, name, config, status, learned FROM experiments WHERE {condition}", params)
+
     def _refresh(self, ids=None, names=None, skip=frozenset()) -> list[Runtime]:
         """Load new experiments, their status and any rewards other processes learned."""
         if ids is None and names is None:
             rows = self.db.query("SELECT id, name, config, status, learned FROM experiments")
         elif ids is not None:
             ids = sorted(set(ids))
-            rows = self.db.query(f"SELECT id, name, config, status, learned FROM experiments "
-                                 f"WHERE id IN ({placeholders(len(ids))})", ids) if ids else []
+            rows = self._experiment_rows("id", ids)
         else:
             names = sorted(set(names))
-            rows = self.db.query(f"SELECT id, name, config, status, learned FROM experiments "
-                                 f"WHERE name IN ({placeholders(len(names))})", names) if names else []
+            rows = self._experiment_rows("name", names)
         found = []
         for experiment_id, name, config, status, learned in rows:
             runtime = self.runtimes.get(experiment_id)
@@ -437,16 +443,15 @@ class Service:
     def _rewards(self, works: list[Work]):
         now = time.time()
         ids = sorted({w.payload[1] for w in works})
+        by_id = self.db.where_in("decision_id", ids)
         decided = {row[0]: row for row in self.db.query(
-            f"SELECT decision_id, experiment_id, arm, time, context FROM decisions "
-            f"WHERE decision_id IN ({placeholders(len(ids))})", ids)}
+            f"SELECT decision_id, experiment_id, arm, time, context FROM decisions WHERE {by_id[0]}", by_id[1])}
         experiment_ids = sorted({row[1] for row in decided.values()})
         self.db.lock_rows("experiments", experiment_ids)
         runtimes = {r.id: r for r in self._refresh(experiment_ids)}
         existing = {}
         for decision_id, source, value, seq in self.db.query(
-                f"SELECT decision_id, source, value, learn_seq FROM rewards "
-                f"WHERE decision_id IN ({placeholders(len(ids))})", ids):
+                f"SELECT decision_id, source, value, learn_seq FROM rewards WHERE {by_id[0]}", by_id[1]):
             existing[(decision_id, source)] = (value, seq)
         learning = {i: [] for i in experiment_ids}  # experiment -> [(decision row, value)]
         inserts = []
@@ -470,8 +475,7 @@ class Service:
             values = np.array([v for _, v, _ in rows], np.float32)
             contexts = _contexts(runtime, [row[4] for row, _, _ in rows])
             kept.append((runtime, runtime.learner.learned_state(arms, values, contexts), len(rows)))
-        self.db.executemany("INSERT INTO rewards (decision_id, source, experiment_id, value, time, learn_seq) "
-                            "VALUES (?, ?, ?, ?, ?, ?)", [tuple(i) for i in inserts])
+        self.db.insert_rows("rewards", REWARD_COLUMNS, [tuple(i) for i in inserts])
         for work in works:
             if isinstance(work.result, dict):
                 arm = work.result.pop("_arm")
@@ -561,8 +565,9 @@ class Service:
     def _stored_decisions(self, ids) -> dict:
         if not ids:
             return {}
+        condition, params = self.db.where_in("decision_id", ids)
         rows = self.db.query(f"SELECT decision_id, experiment_id, time, arm, propensity, served FROM decisions "
-                             f"WHERE decision_id IN ({placeholders(len(ids))})", ids)
+                             f"WHERE {condition}", params)
         return {row[0]: row for row in rows}
 
     def _draw(self, runtime: Runtime, pending: list, now: float) -> None:
@@ -575,8 +580,7 @@ class Service:
             decision_id = decision_id if decision_id is not None else uuid.uuid4().hex
             context = json.dumps(vector) if runtime.config.features else None
             rows.append((decision_id, runtime.id, now, int(arm), max(float(p[arm]), MIN_PROPENSITY), policy, context))
-        self.db.executemany("INSERT INTO decisions (decision_id, experiment_id, time, arm, propensity, served, context) "
-                            "VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (decision_id) DO NOTHING", rows)
+        self.db.insert_rows("decisions", DECISION_COLUMNS, rows, "ON CONFLICT (decision_id) DO NOTHING")
         # Another server may have stored a client's id first: the database's row is the answer.
         truth = self._stored_decisions([row[0] for row, p in zip(rows, pending) if p[2] is not None])
         mine = {row[0] for row in rows if row[0] not in truth or tuple(truth[row[0]][1:6]) == row[1:6]}
@@ -631,9 +635,8 @@ class Service:
                     "(SELECT 1 FROM rewards r WHERE r.decision_id = d.decision_id) ORDER BY d.time, d.decision_id",
                     (runtime.id, since, cutoff))
                 start, value = runtime.learner.learned, runtime.config.default_reward
-                self.db.executemany("INSERT INTO rewards (decision_id, source, experiment_id, value, time, learn_seq) "
-                                    "VALUES (?, 'default', ?, ?, ?, ?)",
-                                    [(row[0], runtime.id, value, now, start + i + 1) for i, row in enumerate(rows)])
+                defaults = [(row[0], "default", runtime.id, value, now, start + i + 1) for i, row in enumerate(rows)]
+                self.db.insert_rows("rewards", REWARD_COLUMNS, defaults)
                 self.db.execute("UPDATE experiments SET swept_until = ?, learned = ? WHERE id = ?",
                                 (cutoff, start + len(rows), runtime.id))
                 if rows:
