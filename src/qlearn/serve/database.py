@@ -55,7 +55,7 @@ def parse_url(url: str | None) -> tuple[str, str]:
 
 class Database:
     """A connection with `execute`, `executemany`, `insert_rows`, `where_in`, `query`, `transaction`
-    and `lock_rows`."""
+    and `row_lock`."""
 
     def __init__(self, url: str | None = None):
         self.dialect, self.target = parse_url(url)
@@ -166,13 +166,11 @@ class Database:
         finally:
             self._depth = 0
 
-    def lock_rows(self, table: str, ids) -> None:
-        """Hold the rows `ids` of `table` until the transaction ends (PostgreSQL; SQLite already
-        holds the whole database). Always in id order, so two servers never deadlock."""
-        ids = sorted(set(ids))
-        if self.dialect == "postgresql" and ids:
-            condition, params = self.where_in("id", ids)
-            self.query(f"SELECT id FROM {table} WHERE {condition} ORDER BY id FOR UPDATE", params)
+    def row_lock(self) -> str:
+        """The clause that ends a SELECT of `id`-keyed rows to hold them until the transaction
+        ends: `ORDER BY id FOR UPDATE` on PostgreSQL (id order, so two servers never deadlock);
+        nothing on SQLite, whose `BEGIN IMMEDIATE` already holds the whole database."""
+        return " ORDER BY id FOR UPDATE" if self.dialect == "postgresql" else ""
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

@@ -394,19 +394,21 @@ class Service:
         return kept
 
     # -- experiments and catching up --------------------------------------------------------------
-    def _experiment_rows(self, column: str, values) -> list[tuple]:
+    def _experiment_rows(self, column: str, values, lock: bool = False) -> list[tuple]:
         if not values:
             return []
         condition, params = self.db.where_in(column, values)
-        return self.db.query(f"SELECT id, name, config, status, learned FROM experiments WHERE {condition}", params)
+        return self.db.query(f"SELECT id, name, config, status, learned FROM experiments WHERE {condition}"
+                             f"{self.db.row_lock() if lock else ''}", params)
 
-    def _refresh(self, ids=None, names=None, skip=frozenset()) -> list[Runtime]:
-        """Load new experiments, their status and any rewards other processes learned."""
+    def _refresh(self, ids=None, names=None, skip=frozenset(), lock: bool = False) -> list[Runtime]:
+        """Load new experiments, their status and any rewards other processes learned; with `lock`,
+        the rows of `ids` are held until the transaction ends (read and locked in one statement)."""
         if ids is None and names is None:
             rows = self.db.query("SELECT id, name, config, status, learned FROM experiments")
         elif ids is not None:
             ids = sorted(set(ids))
-            rows = self._experiment_rows("id", ids)
+            rows = self._experiment_rows("id", ids, lock)
         else:
             names = sorted(set(names))
             rows = self._experiment_rows("name", names)
@@ -443,15 +445,14 @@ class Service:
     def _rewards(self, works: list[Work]):
         now = time.time()
         ids = sorted({w.payload[1] for w in works})
-        by_id = self.db.where_in("decision_id", ids)
+        condition, params = self.db.where_in("decision_id", ids)
         decided = {row[0]: row for row in self.db.query(
-            f"SELECT decision_id, experiment_id, arm, time, context FROM decisions WHERE {by_id[0]}", by_id[1])}
+            f"SELECT decision_id, experiment_id, arm, time, context FROM decisions WHERE {condition}", params)}
         experiment_ids = sorted({row[1] for row in decided.values()})
-        self.db.lock_rows("experiments", experiment_ids)
-        runtimes = {r.id: r for r in self._refresh(experiment_ids)}
+        runtimes = {r.id: r for r in self._refresh(experiment_ids, lock=True)}
         existing = {}
         for decision_id, source, value, seq in self.db.query(
-                f"SELECT decision_id, source, value, learn_seq FROM rewards WHERE {by_id[0]}", by_id[1]):
+                f"SELECT decision_id, source, value, learn_seq FROM rewards WHERE {condition}", params):
             existing[(decision_id, source)] = (value, seq)
         learning = {i: [] for i in experiment_ids}  # experiment -> [(decision row, value)]
         inserts = []
@@ -620,8 +621,7 @@ class Service:
         kept = []
         now = time.time()
         with self.db.transaction():
-            self.db.lock_rows("experiments", [r.id for r in due])
-            runtimes = self._refresh([r.id for r in due])
+            runtimes = self._refresh([r.id for r in due], lock=True)
             for runtime in runtimes:
                 if runtime.config.default_reward is None:
                     continue
