@@ -3,6 +3,8 @@ late and default rewards, the modes, statistics, operations and the schema upgra
 
 from __future__ import annotations
 
+import json
+
 import time
 
 import numpy as np
@@ -79,6 +81,7 @@ def test_every_error_status_of_every_endpoint(db_url):
         error_of(api.post("/v1/experiments/nope/decisions/batch", "writer", json={"decisions": [{}]}), 404)
         assert "no decision 'zzz'" in error_of(api.post("/v1/decisions/zzz/reward", "writer", json={"value": 1}), 404)
         error_of(api.client.delete("/v1/experiments/ads"), 405)
+        error_of(api.get("/v1/decisions/d-ads/reward", "writer"), 405)  # the hot routes take POST only
         # 409
         assert "exists already" in error_of(api.post("/v1/experiments", json={"name": "ads", "arms": ["a", "b"],
                                                                                 "strategy": "ucb1"}), 409)
@@ -221,6 +224,9 @@ def test_operations_healthz_metrics_docs(api):
     schema = api.client.get("/openapi.json").json()
     paths = schema["paths"]
     assert "/v1/decisions/{decision_id}/reward" in paths and "/v1/experiments/{name}/decisions/batch" in paths
+    # The hot endpoints are answered by plain routes, and still documented, bodies included.
+    decide, reward = paths["/v1/experiments/{name}/decisions"]["post"], paths["/v1/decisions/{decision_id}/reward"]["post"]
+    assert "decision_id" in json.dumps(decide["requestBody"]) and "value" in json.dumps(reward["requestBody"])
     assert schema["components"]["securitySchemes"]["bearer"] == {**schema["components"]["securitySchemes"]["bearer"],
                                                                  "type": "http", "scheme": "bearer"}
     assert schema["security"] == [{"bearer": []}] and paths["/healthz"]["get"]["security"] == []
