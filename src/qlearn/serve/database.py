@@ -109,7 +109,8 @@ class Database:
     def insert_rows(self, table: str, columns: tuple[str, ...], rows, suffix: str = "") -> None:
         """INSERT `rows` (tuples in `columns` order) into `table`, then `suffix` (an ON CONFLICT
         clause). PostgreSQL gets one statement over one array per column (`unnest`): executemany
-        cost its server one execution per row, the most of its CPU under load."""
+        cost its server one execution per row (under wrk's load, 156 us of its CPU per request
+        against 93 with `unnest`)."""
         rows = list(rows)
         if not rows:
             return

@@ -19,8 +19,8 @@ import time
 
 log = logging.getLogger("qlearn.serve.requests")
 # Request ids: a random prefix per process and a counter, 16 hex digits. They only need to be
-# unique in the logs; `secrets.token_hex` per request was a getrandom system call, and each call
-# released the event loop's GIL to the database thread (7% of the loop's samples under load).
+# unique in the logs; `secrets.token_hex` per request, a getrandom system call each, was 7% of
+# the event loop's samples under wrk's load (py-spy).
 _ID_PREFIX = secrets.token_hex(4)
 _ID_COUNTER = itertools.count()
 LATENCY_BUCKETS = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
