@@ -141,3 +141,13 @@ def test_the_root_help_builds_no_lazy_command():
     assert done.exit_code == 0 and "train" in done.output
     assert [name for name, command in group.commands.items()
             if isinstance(command, LazyCommand) and "command" in vars(command)] == []
+
+
+def test_the_package_name_app_is_the_typer_app_whatever_was_imported_first():
+    # main: after `import qlearn.cli.app` (the module then had that name), `from qlearn.cli import
+    # app` gave the module, so a test that ran after it invoked a module.
+    code = ("import qlearn.cli.commands, typer; from qlearn.cli import app; "
+            "assert isinstance(app, typer.Typer), type(app)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")})
+    assert done.returncode == 0, done.stderr

@@ -136,7 +136,7 @@ def test_no_figure_is_checked_in():
 def test_the_cli_reference_is_the_commands_own(built_site):
     import typer
 
-    from qlearn.cli.app import app  # the Typer app (`qlearn.cli.app` the name is also its module)
+    from qlearn.cli import app
 
     text = (built_site / "reference" / "cli" / "index.html").read_text(encoding="utf-8")
 

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 import qlearn
 import qlearn.training.host_deep_loop as host_deep_loop
 from qlearn.agents.dqn import DQNConfig
-from qlearn.cli.app import app
+from qlearn.cli import app
 from qlearn.errors import QlearnError
 from qlearn.evaluation import HOST_EVAL_EPISODES, NATIVE_EVAL_EPISODES, default_eval_episodes
 

@@ -1,4 +1,6 @@
-"""The `qlearn` command (`qlearn.cli.app`); `main()` runs it. See `qlearn.cli.app` for the layout.
+"""The `qlearn` command: `app`, the Typer app `qlearn.cli.commands` builds; `main()` runs it.
+See `qlearn.cli.commands` for the layout. (The module is not named `app`: importing a submodule
+`qlearn.cli.app` would have replaced the name `app` here with the module.)
 
 This module imports nothing else, so that `main()` takes Ctrl-C over before the command's imports
 (`qlearn.interrupts.exit_quietly_until_writing`); `app` and `run_training` load on first use.
@@ -6,7 +8,7 @@ This module imports nothing else, so that `main()` takes Ctrl-C over before the 
 
 from qlearn._lazy import lazy_names as _lazy_names
 
-_LAZY = {"app": "qlearn.cli.app", "run_training": "qlearn.cli.job"}
+_LAZY = {"app": "qlearn.cli.commands", "run_training": "qlearn.cli.job"}
 
 
 def main() -> None:
@@ -14,7 +16,7 @@ def main() -> None:
     from qlearn.interrupts import exit_quietly_until_writing
 
     exit_quietly_until_writing()  # first: a Ctrl-C while importing is one sentence, not a traceback
-    from qlearn.cli.app import main as run_command
+    from qlearn.cli.commands import main as run_command
 
     run_command()
 

@@ -1,4 +1,4 @@
-"""`qlearn compare`, `qlearn plot` and `qlearn report`: the analysis commands (`qlearn.cli.app`
+"""`qlearn compare`, `qlearn plot` and `qlearn report`: the analysis commands (`qlearn.cli.commands`
 registers them)."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """`qlearn eval`, `optimal`, `runs` and `watch`: look at what a run (or value iteration) found.
 
-The commands are plain functions; `qlearn.cli.app` registers them.
+The commands are plain functions; `qlearn.cli.commands` registers them.
 """
 
 from __future__ import annotations
