@@ -177,12 +177,16 @@ def test_memory_for_every_lane_is_refused_within_a_second(monkeypatch):
 
     monkeypatch.setenv("QLEARN_MAX_MEMORY", "1G")
     config = TrainConfig(env="CartPole-v1", algo="dqn", seeds=4, steps=1000, dqn=DQNConfig(buffer_size=8_000_000))
+    episodes = TrainConfig(**{**SMALL, "episodes": 2_000_000_000, "seeds": 4})
+    # Once untimed: the first call imports the envs and agents (about a second on a slow host).
+    with pytest.raises(QlearnError, match="4 lanes .* replay buffer of 8,000,000 transitions"):
+        prepare(config)
     started = time.perf_counter()
     with pytest.raises(QlearnError, match="4 lanes .* replay buffer of 8,000,000 transitions"):
         prepare(config)
     with pytest.raises(QlearnError, match="per-episode metrics"):
-        prepare(TrainConfig(**{**SMALL, "episodes": 2_000_000_000, "seeds": 4}))
-    assert time.perf_counter() - started < 1.0
+        prepare(episodes)
+    assert time.perf_counter() - started < 1.0  # refused before allocating: gigabytes would take seconds
 
 
 def test_an_interrupted_overwrite_keeps_both_runs_and_its_resume_swaps_the_new_one_in(old_run, tmp_path):
