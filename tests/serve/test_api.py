@@ -225,7 +225,8 @@ def test_operations_healthz_metrics_docs(api):
     paths = schema["paths"]
     assert "/v1/decisions/{decision_id}/reward" in paths and "/v1/experiments/{name}/decisions/batch" in paths
     # The hot endpoints are answered by plain routes, and still documented, bodies included.
-    decide, reward = paths["/v1/experiments/{name}/decisions"]["post"], paths["/v1/decisions/{decision_id}/reward"]["post"]
+    decide = paths["/v1/experiments/{name}/decisions"]["post"]
+    reward = paths["/v1/decisions/{decision_id}/reward"]["post"]
     assert "decision_id" in json.dumps(decide["requestBody"]) and "value" in json.dumps(reward["requestBody"])
     assert schema["components"]["securitySchemes"]["bearer"] == {**schema["components"]["securitySchemes"]["bearer"],
                                                                  "type": "http", "scheme": "bearer"}

@@ -12,8 +12,8 @@ import math
 
 import qlearn.limits as limits
 from qlearn.agents.conv_networks import (
-    MINATAR_CNN_KIND, NATURE_CNN_KIND, is_stacked_frames, minatar_cnn_activations, minatar_cnn_parameters, nature_cnn_activations,
-    nature_cnn_parameters)
+    MINATAR_CNN_KIND, NATURE_CNN_KIND, is_stacked_frames, minatar_cnn_activations, minatar_cnn_parameters,
+    nature_cnn_activations, nature_cnn_parameters)
 from qlearn.agents.networks import network_config
 
 

@@ -5,7 +5,7 @@ page at `/docs` is generated from the same types that check the requests, and a 
 (JSON's NaN or Infinity) is refused by the model. FastAPI runs on Starlette, so the bare endpoint
 of `benchmarks/serve_load.py` is measured on the very same stack. The two hot endpoints
 (decisions and rewards) are answered by plain Starlette routes inside that stack: its middleware
-and exception handlers wrap them, FastAPI's per-request handler does not (`_hot_routes`).
+and exception handlers wrap them, FastAPI's per-request handler does not (`_HotRoute`).
 
 Every error is `{"error": "one sentence"}` with its status: 401 no, unknown, revoked or expired
 key, 403 wrong role or another experiment's key, 404 unknown experiment, decision or key, 409 a
@@ -32,6 +32,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Route
 
 from qlearn.errors import QlearnError
 from qlearn.serve import key_store, operations
@@ -43,7 +44,8 @@ from qlearn.serve.service import Service
 MAX_BATCH = 1000
 DEFAULT_RATE_LIMIT = 1000.0  # requests a second per key, BanditDB's default
 DEFAULT_MAX_BODY = 1 << 20
-HOT_PATHS = ("/v1/experiments/{name}/decisions", "/v1/decisions/{decision_id}/reward")
+DECISIONS_PATH = "/v1/experiments/{name}/decisions"  # the two hot endpoints (`_HotRoute`)
+REWARD_PATH = "/v1/decisions/{decision_id}/reward"
 
 
 class Strict(BaseModel):
@@ -243,7 +245,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
 
     # The two hot endpoints read their bodies themselves (pydantic-core parses and checks the JSON
     # in one step) and answer with ready bytes, skipping FastAPI's jsonable_encoder. They are
-    # answered by plain Starlette routes put first (`_hot_routes`), which skip FastAPI's per-request
+    # answered by plain Starlette routes put first (`_HotRoute`), which skip FastAPI's per-request
     # dependency solving and exit stack too; the FastAPI routes below only document them.
     async def decide(request: Request):
         name = request.path_params["name"]
@@ -252,7 +254,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         answers = await service.submit_when_warm("decide", name, [(body.decision_id, body.context)])
         return json_response(answers[0])
 
-    @app.post("/v1/experiments/{name}/decisions", tags=["decisions"], openapi_extra=_body_doc(DecisionBody))
+    @app.post(DECISIONS_PATH, tags=["decisions"], openapi_extra=_body_doc(DecisionBody))
     async def decide_documented(name: str, request: Request):
         return await decide(request)
 
@@ -269,7 +271,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         return json_response(await service.submit_when_warm("reward", info, request.path_params["decision_id"],
                                                             body.value))
 
-    @app.post("/v1/decisions/{decision_id}/reward", tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
+    @app.post(REWARD_PATH, tags=["decisions"], openapi_extra=_body_doc(RewardBody, True))
     async def reward_documented(decision_id: str, request: Request):
         return await reward(request)
 
@@ -311,7 +313,7 @@ def create_app(db: str | None = None, rate_limit: float = DEFAULT_RATE_LIMIT, ma
         return await service.submit("call", key_store.rotate_key, key_id, admin)
 
     # Starlette tries routes in order, and FastAPI put its /docs routes first: the hot ones go first.
-    app.router.routes[:0] = _hot_routes({HOT_PATHS[0]: decide, HOT_PATHS[1]: reward})
+    app.router.routes[:0] = [_HotRoute(DECISIONS_PATH, decide), _HotRoute(REWARD_PATH, reward)]
     app.add_middleware(Middleware, metrics=metrics)
     return app
 
@@ -370,19 +372,18 @@ async def _health(service: Service) -> JSONResponse:
     return JSONResponse({"status": "ok", "database": "reachable"})
 
 
-def _hot_routes(endpoints: dict) -> list:
-    """Plain Starlette POST routes for `endpoints` (path -> `async def (request)`), left out of the
-    schema: the app's middleware and exception handlers still wrap them, FastAPI's request handler
+class _HotRoute(Route):
+    """A plain Starlette POST route for a hot endpoint (`async def (request)`), left out of the
+    schema: the app's middleware and exception handlers still wrap it, FastAPI's request handler
     (dependency solving, an exit stack per request) does not. Under wrk's load that cut the event
     loop's CPU per request from about 135 to 95 us on the 2-core machine."""
-    from starlette.routing import Route
 
-    class HotRoute(Route):
-        def matches(self, scope):
-            match, child_scope = super().matches(scope)
-            return match, {**child_scope, "route": self}  # as FastAPI's routes do: the metrics' route label
+    def __init__(self, path: str, endpoint):
+        super().__init__(path, endpoint, methods=["POST"], include_in_schema=False)
 
-    return [HotRoute(path, endpoint, methods=["POST"], include_in_schema=False) for path, endpoint in endpoints.items()]
+    def matches(self, scope):
+        match, child_scope = super().matches(scope)
+        return match, {**child_scope, "route": self}  # as FastAPI's routes do: the metrics' route label
 
 
 def json_response(content, status: int = 200) -> Response:
